@@ -1,0 +1,1 @@
+//! V4L2 camera driver (see issue 3). Placeholder until the driver lands.

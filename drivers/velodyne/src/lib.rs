@@ -1,0 +1,10 @@
+//! Velodyne LiDAR driver: packet formats, calibration tables, firing timing,
+//! scan assembly, clock mapping from device time, UDP receiver and pcap I/O.
+//!
+//! The crate knows nothing of cameras or fusion. Parsers and state machines
+//! are sans-IO: fed bytes and times, they return values; only [`udp`] touches
+//! a socket.
+
+pub mod point;
+
+pub use point::{MonoNs, Point, ReturnType};

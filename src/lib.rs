@@ -1,0 +1,8 @@
+//! HydraView: a synchronized 360° view of one spinning LiDAR and six cameras.
+//!
+//! The library holds the pure core (rig model, ROI/TOI, synchronization,
+//! projection, fusion) and the pieces the binary composes. See
+//! `../shared/DESIGN.md` for the architecture.
+
+pub use camera;
+pub use velodyne;

@@ -1,0 +1,40 @@
+//! The `hydraview` command line: a thin shell over the library.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+/// HydraView: synchronized 360° LiDAR + camera fusion.
+#[derive(Parser)]
+#[command(name = "hydraview", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Decode a Velodyne capture (pcap/pcapng) to CSV, PLY or PCD.
+    Decode(cli::decode::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Decode(args) => cli::decode::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
