@@ -2,9 +2,13 @@
 //! scan assembly, clock mapping from device time, UDP receiver and pcap I/O.
 //!
 //! The crate knows nothing of cameras or fusion. Parsers and state machines
-//! are sans-IO: fed bytes and times, they return values; only [`udp`] touches
-//! a socket.
+//! are sans-IO: fed bytes and times, they return values; only the UDP
+//! receiver touches a socket.
 
+pub mod model;
+pub mod packet;
 pub mod point;
 
+pub use model::{Model, ReturnMode};
+pub use packet::PacketInfo;
 pub use point::{MonoNs, Point, ReturnType};
