@@ -7,7 +7,10 @@
 
 pub mod model;
 pub mod packet;
+pub mod pcap;
 pub mod point;
+pub mod replay;
+pub mod udp;
 
 pub use model::{Model, ReturnMode};
 pub use packet::PacketInfo;
