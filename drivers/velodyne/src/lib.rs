@@ -5,10 +5,12 @@
 //! are sans-IO: fed bytes and times, they return values; only the UDP
 //! receiver touches a socket.
 
+pub mod clock;
 pub mod model;
 pub mod packet;
 pub mod pcap;
 pub mod point;
+pub mod position;
 pub mod replay;
 pub mod udp;
 
