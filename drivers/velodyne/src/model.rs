@@ -100,7 +100,9 @@ impl FromStr for Model {
             "puckhires" | "vlp16hires" => Ok(Model::PuckHiRes),
             "vlp32c" | "ultrapuck" => Ok(Model::Vlp32c),
             "hdl32e" | "hdl32" => Ok(Model::Hdl32e),
-            _ => Err(UnknownModel { given: s.to_string() }),
+            _ => Err(UnknownModel {
+                given: s.to_string(),
+            }),
         }
     }
 }
@@ -134,5 +136,147 @@ impl ReturnMode {
             ReturnMode::Last => 0x38,
             ReturnMode::Dual => 0x39,
         }
+    }
+}
+
+/// Firing timing of a model, from the timing tables of the Velodyne manuals.
+///
+/// A block's firings sit on a grid of equal time slots; each channel of the
+/// block fires in one slot. The VLP-16 packs two firing sequences of 16
+/// lasers into a block (24 slots of 2.304 µs each: 16 firings and 8 idle);
+/// the VLP-32C fires its lasers in pairs; the HDL-32E fires one laser per
+/// 1.152 µs slot, 40 slots (32 firings and recharge) per block.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Timing {
+    /// Length of one slot, nanoseconds.
+    pub slot_ns: u32,
+    /// Slots per block.
+    pub slots_per_block: u32,
+    /// Slot of each of the 32 channels of a block.
+    pub channel_slot: [u8; 32],
+}
+
+impl Timing {
+    /// Duration of one block, nanoseconds.
+    pub fn block_ns(&self) -> u32 {
+        self.slot_ns * self.slots_per_block
+    }
+
+    /// Device-time interval between two data packets in `mode`, nanoseconds.
+    pub fn packet_interval_ns(&self, mode: ReturnMode) -> u32 {
+        let blocks = match mode {
+            ReturnMode::Dual => 6,
+            ReturnMode::Strongest | ReturnMode::Last => 12,
+        };
+        self.block_ns() * blocks
+    }
+
+    /// Firing offset of `channel` in `block` from the packet timestamp, ns.
+    /// In dual mode the two blocks of a pair are the same firings.
+    pub fn firing_offset_ns(&self, mode: ReturnMode, block: usize, channel: usize) -> u32 {
+        let sequence = match mode {
+            ReturnMode::Dual => block / 2,
+            ReturnMode::Strongest | ReturnMode::Last => block,
+        };
+        sequence as u32 * self.block_ns()
+            + u32::from(self.channel_slot[channel & 31]) * self.slot_ns
+    }
+}
+
+const fn slots_identity() -> [u8; 32] {
+    let mut s = [0u8; 32];
+    let mut i = 0;
+    while i < 32 {
+        s[i] = i as u8;
+        i += 1;
+    }
+    s
+}
+
+const fn slots_vlp16() -> [u8; 32] {
+    let mut s = [0u8; 32];
+    let mut i = 0;
+    while i < 32 {
+        s[i] = if i < 16 { i as u8 } else { (24 + i - 16) as u8 };
+        i += 1;
+    }
+    s
+}
+
+const fn slots_pairs() -> [u8; 32] {
+    let mut s = [0u8; 32];
+    let mut i = 0;
+    while i < 32 {
+        s[i] = (i / 2) as u8;
+        i += 1;
+    }
+    s
+}
+
+impl Model {
+    /// The model's firing timing.
+    pub fn timing(self) -> Timing {
+        match self {
+            Model::Vlp16 | Model::PuckLite | Model::PuckHiRes => Timing {
+                slot_ns: 2304,
+                slots_per_block: 48,
+                channel_slot: slots_vlp16(),
+            },
+            Model::Vlp32c => Timing {
+                slot_ns: 2304,
+                slots_per_block: 24,
+                channel_slot: slots_pairs(),
+            },
+            Model::Hdl32e => Timing {
+                slot_ns: 1152,
+                slots_per_block: 40,
+                channel_slot: slots_identity(),
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timing_tables_match_the_manuals() {
+        let vlp = Model::Vlp16.timing();
+        assert_eq!(vlp.block_ns(), 110_592);
+        assert_eq!(vlp.packet_interval_ns(ReturnMode::Strongest), 1_327_104);
+        assert_eq!(vlp.firing_offset_ns(ReturnMode::Strongest, 0, 1), 2304);
+        assert_eq!(vlp.firing_offset_ns(ReturnMode::Strongest, 0, 16), 55_296);
+        assert_eq!(vlp.firing_offset_ns(ReturnMode::Strongest, 1, 0), 110_592);
+        assert_eq!(vlp.firing_offset_ns(ReturnMode::Dual, 1, 0), 0);
+        assert_eq!(
+            vlp.firing_offset_ns(ReturnMode::Dual, 2, 15),
+            110_592 + 15 * 2304
+        );
+        let hdl = Model::Hdl32e.timing();
+        assert_eq!(hdl.block_ns(), 46_080);
+        assert_eq!(hdl.packet_interval_ns(ReturnMode::Strongest), 552_960);
+        assert_eq!(
+            hdl.firing_offset_ns(ReturnMode::Strongest, 0, 31),
+            31 * 1152
+        );
+        let v32 = Model::Vlp32c.timing();
+        assert_eq!(v32.block_ns(), 55_296);
+        assert_eq!(v32.firing_offset_ns(ReturnMode::Strongest, 0, 3), 2304);
+        assert_eq!(
+            v32.firing_offset_ns(ReturnMode::Dual, 3, 31),
+            55_296 + 15 * 2304
+        );
+    }
+
+    #[test]
+    fn names_parse_back() {
+        for m in Model::ALL {
+            assert_eq!(m.name().parse::<Model>().unwrap(), m);
+            if m != Model::PuckLite {
+                assert_eq!(Model::from_product_id(m.product_id()), Some(m));
+            }
+        }
+        assert!("HDL-64E".parse::<Model>().is_err());
     }
 }
