@@ -4,5 +4,10 @@
 //! projection, fusion) and the pieces the binary composes. See
 //! `../shared/DESIGN.md` for the architecture.
 
+pub mod projection;
+pub mod rig;
+pub mod roi;
+pub mod toi;
+
 pub use camera;
 pub use velodyne;

@@ -16,6 +16,10 @@ struct Cli {
 enum Command {
     /// Decode a Velodyne capture (pcap/pcapng) to CSV, PLY or PCD.
     Decode(cli::decode::Args),
+    /// Inspect a rig file: ROI, TOI and overlaps per camera; intrinsics export/import.
+    Rig(cli::rig::Args),
+    /// Calibration helpers: project LiDAR points into a rig's cameras.
+    Calib(cli::calib::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -29,6 +33,8 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Decode(args) => cli::decode::run(args),
+        Command::Rig(args) => cli::rig::run(args),
+        Command::Calib(args) => cli::calib::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

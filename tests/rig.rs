@@ -1,0 +1,563 @@
+//! Rig file parsing, validation, intrinsics exchange, ROI geometry and the
+//! `rig show` / `calib project` commands.
+
+use std::path::Path;
+use std::process::Command;
+
+use hydraview::projection::{border_pixels, CameraModel};
+use hydraview::rig::{camera_info, opencv_yaml, rotation_from_rpy_deg, Intrinsics, Rig, RigError};
+use hydraview::roi::{Roi, DEFAULT_DEPTH_M};
+
+const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.toml");
+const RPY_EXAMPLE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/config/rigs/ideal_six_rpy.toml"
+);
+
+fn shipped() -> Rig {
+    Rig::load(Path::new(SHIPPED)).unwrap_or_else(|e| panic!("shipped rig does not load: {e}"))
+}
+
+/// A one-camera rig as text, to mutate in the validation tests.
+const BASE: &str = r#"
+[lidar]
+model = "VLP-16"
+rpm = 600
+cut_azimuth_deg = 180.0
+
+[[camera]]
+name = "front"
+device = "/dev/video0"
+width = 640
+height = 480
+format = "MJPG"
+fps = 30
+fx = 500.0
+fy = 500.0
+cx = 320.0
+cy = 240.0
+distortion = [-0.30, 0.10, 0.001, 0.001, 0.0]
+rotation = [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]
+translation = [0.0, -0.08, -0.05]
+latency_ms = 0.0
+exposure_ms = 10.0
+"#;
+
+fn second_camera(name: &str, device: &str) -> String {
+    format!(
+        "\n[[camera]]\nname = \"{name}\"\ndevice = \"{device}\"\nwidth = 640\nheight = 480\nformat = \"YUYV\"\nfps = 30\n\
+         fx = 500.0\nfy = 500.0\ncx = 320.0\ncy = 240.0\ndistortion = [0.0, 0.0, 0.0, 0.0, 0.0]\n\
+         rpy_deg = [0.0, -90.0, 0.0]\ntranslation = [0.0, 0.0, 0.0]\n"
+    )
+}
+
+fn err_of(text: &str) -> String {
+    match Rig::from_toml_str(text) {
+        Ok(_) => panic!("rig should have been rejected:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn base_rig_parses_with_design_md_keys() {
+    let rig = Rig::from_toml_str(BASE).expect("DESIGN.md's example rig parses");
+    assert_eq!(rig.lidar.rpm, 600.0);
+    assert_eq!(rig.cameras.len(), 1);
+    let c = &rig.cameras[0];
+    assert_eq!(
+        (c.name.as_str(), c.width, c.height, c.fps),
+        ("front", 640, 480, 30.0)
+    );
+    assert_eq!(c.distortion, [-0.30, 0.10, 0.001, 0.001, 0.0]);
+    assert_eq!(c.rotation[2], [1.0, 0.0, 0.0]);
+}
+
+#[test]
+fn validation_errors_name_camera_and_field() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("fx = 500.0", "fx = -1.0", "`fx`"),
+        ("fy = 500.0", "fy = 0.0", "`fy`"),
+        ("width = 640", "width = 0", "`width`"),
+        ("height = 480", "height = 0", "`height`"),
+        ("cx = 320.0", "cx = 700.0", "`cx`"),
+        ("cy = 240.0", "cy = -3.0", "`cy`"),
+        ("fps = 30", "fps = 0", "`fps`"),
+        ("exposure_ms = 10.0", "exposure_ms = -1.0", "`exposure_ms`"),
+        ("[1.0, 0.0, 0.0]]", "[1.0, 0.0, 0.1]]", "not orthonormal"),
+        ("[1.0, 0.0, 0.0]]", "[-1.0, 0.0, 0.0]]", "determinant"),
+        (
+            "rotation = [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]",
+            "rotation = [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]\nrpy_deg = [0.0, -90.0, 90.0]",
+            "not both",
+        ),
+        ("rotation = [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]", "", "missing"),
+    ];
+    for (from, to, reason) in cases {
+        assert!(BASE.contains(from), "test case does not apply: {from}");
+        let msg = err_of(&BASE.replacen(from, to, 1));
+        assert!(
+            msg.contains("camera `front`"),
+            "{from} -> {to}: no camera in `{msg}`"
+        );
+        assert!(
+            msg.contains(reason),
+            "{from} -> {to}: `{reason}` not in `{msg}`"
+        );
+        let field = if reason.starts_with('`') {
+            *reason
+        } else {
+            "`rotation`"
+        };
+        assert!(
+            msg.contains(field),
+            "{from} -> {to}: field {field} not in `{msg}`"
+        );
+    }
+}
+
+#[test]
+fn lidar_section_is_checked() {
+    let msg = err_of(&BASE.replacen("rpm = 600", "rpm = 0", 1));
+    assert!(msg.contains("[lidar]") && msg.contains("`rpm`"), "{msg}");
+    let msg = err_of(&BASE.replacen("\"VLP-16\"", "\"VLP-99\"", 1));
+    assert!(msg.contains("`model`") && msg.contains("VLP-99"), "{msg}");
+    assert!(Rig::from_toml_str(&BASE.replacen("\"VLP-16\"", "\"auto\"", 1)).is_ok());
+}
+
+#[test]
+fn unknown_keys_are_rejected_by_name() {
+    let msg = err_of(&BASE.replacen("fps = 30", "fps = 30\nfocal = 3.0", 1));
+    assert!(msg.contains("focal"), "{msg}");
+    let msg = err_of(&BASE.replacen("rpm = 600", "rpm = 600\nspin = 1", 1));
+    assert!(msg.contains("spin"), "{msg}");
+}
+
+#[test]
+fn duplicates_and_empty_rigs_are_rejected() {
+    let msg = err_of(&format!("{BASE}{}", second_camera("front", "/dev/video2")));
+    assert!(msg.contains("name") && msg.contains("front"), "{msg}");
+    let msg = err_of(&format!("{BASE}{}", second_camera("left", "/dev/video0")));
+    assert!(
+        msg.contains("device") && msg.contains("/dev/video0") && msg.contains("left"),
+        "{msg}"
+    );
+    let only_lidar = BASE.split("[[camera]]").next().expect("has a lidar part");
+    assert!(matches!(
+        Rig::from_toml_str(only_lidar),
+        Err(RigError::NoCameras)
+    ));
+    assert!(Rig::from_toml_str(&format!("{BASE}{}", second_camera("left", "/dev/video2"))).is_ok());
+}
+
+#[test]
+fn load_names_the_file() {
+    let dir = std::env::temp_dir().join(format!("hydraview-rig-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, BASE.replacen("fx = 500.0", "fx = 0.0", 1)).expect("write");
+    let msg = Rig::load(&path)
+        .expect_err("fx = 0 is rejected")
+        .to_string();
+    assert!(msg.contains("bad.toml") && msg.contains("`fx`"), "{msg}");
+    let missing = Rig::load(&dir.join("nope.toml"))
+        .expect_err("missing file")
+        .to_string();
+    assert!(missing.contains("nope.toml"), "{missing}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn toml_round_trip_is_exact() {
+    for rig in [
+        shipped(),
+        Rig::load(Path::new(RPY_EXAMPLE)).expect("rpy example loads"),
+    ] {
+        let text = rig.to_toml_string();
+        let back = Rig::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        assert_eq!(back, rig);
+    }
+}
+
+#[test]
+fn shipped_rig_is_the_opencv_reference_rig_clockwise() {
+    let rig = shipped();
+    let names: Vec<&str> = rig.cameras.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "front",
+            "front_right",
+            "rear_right",
+            "rear",
+            "rear_left",
+            "front_left"
+        ]
+    );
+    // Clockwise seen from above = decreasing azimuth, starting at the front.
+    let centres: Vec<f64> = rig
+        .cameras
+        .iter()
+        .map(|c| Roi::of_camera(c, DEFAULT_DEPTH_M).center_deg())
+        .collect();
+    assert!(
+        centres[0].abs() < 10.0,
+        "front camera centred at {}",
+        centres[0]
+    );
+    for i in 1..centres.len() {
+        let step = (centres[i - 1] - centres[i]).rem_euclid(360.0);
+        assert!(
+            (40.0..80.0).contains(&step),
+            "camera {i}: step {step}° from {centres:?}"
+        );
+    }
+}
+
+#[test]
+fn rpy_and_rotation_give_the_same_rig() {
+    let with_rpy = BASE.replacen(
+        "rotation = [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]",
+        "rpy_deg = [10.0, -80.0, 25.0]",
+        1,
+    );
+    let a = Rig::from_toml_str(&with_rpy).expect("rpy rig");
+    let r = rotation_from_rpy_deg([10.0, -80.0, 25.0]);
+    let rows: Vec<String> = r
+        .iter()
+        .map(|row| format!("[{:?}, {:?}, {:?}]", row[0], row[1], row[2]))
+        .collect();
+    let with_r = BASE.replacen(
+        "rotation = [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]",
+        &format!("rotation = [{}]", rows.join(", ")),
+        1,
+    );
+    let b = Rig::from_toml_str(&with_r).expect("rotation rig");
+    assert_eq!(a, b);
+}
+
+#[test]
+fn camera_info_round_trip() {
+    for cam in shipped().cameras {
+        let i = Intrinsics::of_camera(&cam);
+        let yaml = camera_info::to_camera_info_yaml(&i);
+        assert!(
+            yaml.contains("distortion_model: plumb_bob") && yaml.contains("projection_matrix:")
+        );
+        let back =
+            camera_info::from_camera_info_yaml(&yaml).unwrap_or_else(|e| panic!("{e}\n{yaml}"));
+        assert_eq!(back, i);
+    }
+}
+
+#[test]
+fn camera_info_as_ros_writes_it() {
+    let text = "image_width: 1280\nimage_height: 720\ncamera_name: narrow_stereo\ncamera_matrix:\n  rows: 3\n  cols: 3\n  \
+                data: [1000.5, 0, 640.25, 0, 1001, 360, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  \
+                rows: 1\n  cols: 5\n  data: [-0.1, 0.01, 0.001, -0.002, 0]\nrectification_matrix:\n  rows: 3\n  cols: 3\n  \
+                data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nprojection_matrix:\n  rows: 3\n  cols: 4\n  \
+                data: [1000.5, 0, 640.25, 0, 0, 1001, 360, 0, 0, 0, 1, 0]\n";
+    let i = camera_info::from_camera_info_yaml(text).expect("ROS file parses");
+    assert_eq!(
+        (i.width, i.height, i.camera_name.as_str()),
+        (1280, 720, "narrow_stereo")
+    );
+    assert_eq!((i.fx, i.fy, i.cx, i.cy), (1000.5, 1001.0, 640.25, 360.0));
+    assert_eq!(i.distortion, [-0.1, 0.01, 0.001, -0.002, 0.0]);
+    let skewed = text.replacen("[1000.5, 0, 640.25", "[1000.5, 2, 640.25", 1);
+    let msg = camera_info::from_camera_info_yaml(&skewed)
+        .expect_err("skew")
+        .to_string();
+    assert!(
+        msg.contains("camera_matrix") && msg.contains("skew"),
+        "{msg}"
+    );
+    let wrong = text.replacen("rows: 1\n  cols: 5", "rows: 1\n  cols: 4", 1);
+    let msg = camera_info::from_camera_info_yaml(&wrong)
+        .expect_err("size")
+        .to_string();
+    assert!(msg.contains("distortion_coefficients"), "{msg}");
+    let fisheye = text.replacen("plumb_bob", "equidistant", 1);
+    assert!(camera_info::from_camera_info_yaml(&fisheye)
+        .expect_err("model")
+        .to_string()
+        .contains("equidistant"));
+}
+
+#[test]
+fn opencv_yaml_round_trip() {
+    for cam in shipped().cameras {
+        let i = Intrinsics::of_camera(&cam);
+        let yaml = opencv_yaml::to_opencv_yaml(&i);
+        assert!(yaml.starts_with("%YAML:1.0\n") && yaml.contains("!!opencv-matrix"));
+        let back = opencv_yaml::from_opencv_yaml(&yaml).unwrap_or_else(|e| panic!("{e}\n{yaml}"));
+        assert_eq!(back, i);
+    }
+}
+
+#[test]
+fn opencv_yaml_as_opencv_writes_it() {
+    // The layout cv::FileStorage produces: %.16e numbers, `0.` and `1.`,
+    // data wrapped over lines, comments.
+    let text = "%YAML:1.0\n---\ncalibration_time: \"Sat 13 Dec 2025 10:00:00 CET\"\nimage_width: 640\nimage_height: 480\n\
+                flags: 0\n# K\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   \
+                data: [ 5.1191228421193506e+02, 0., 3.1057060232035485e+02, 0.,\n       5.1278e+02, 2.4e+02, 0., 0., 1. ]\n\
+                distortion_coefficients: !!opencv-matrix\n   rows: 5\n   cols: 1\n   dt: d\n   \
+                data: [ 4.4843815339590050e-02, 1.5109114363018586e-01,\n       -2.1924114754286713e-03, 1.0250001209389297e-03,\n       \
+                -1.4824552672213360e-01 ]\navg_reprojection_error: 1.2726288928175497e-01\n";
+    let i = opencv_yaml::from_opencv_yaml(text).expect("OpenCV file parses");
+    assert_eq!((i.width, i.height), (640, 480));
+    assert_eq!(i.fx, 5.1191228421193506e+02);
+    assert_eq!(i.cy, 2.4e+02);
+    assert_eq!(i.distortion[4], -1.4824552672213360e-01);
+    let doc = opencv_yaml::parse(text).expect("parses");
+    assert!(doc.iter().any(|(k, v)| k == "calibration_time"
+        && *v == opencv_yaml::OpenCvValue::Scalar("Sat 13 Dec 2025 10:00:00 CET".into())));
+    let msg = opencv_yaml::from_opencv_yaml(&text.replacen("rows: 3", "rows: 2", 1))
+        .expect_err("size")
+        .to_string();
+    assert!(msg.contains("2 × 3") && msg.contains("line"), "{msg}");
+    assert!(opencv_yaml::from_opencv_yaml(&text.replacen("%YAML:1.0\n", "", 1)).is_err());
+}
+
+/// A level camera looking along `azimuth_deg`, at the LiDAR origin.
+fn level_camera(azimuth_deg: f64, fx: f64, distortion: [f64; 5]) -> hydraview::rig::Camera {
+    let mut rig = Rig::from_toml_str(BASE).expect("base");
+    let mut cam = rig.cameras.remove(0);
+    cam.fx = fx;
+    cam.fy = fx;
+    cam.cx = 320.0;
+    cam.cy = 240.0;
+    cam.distortion = distortion;
+    cam.translation = [0.0; 3];
+    // Camera z forward along the azimuth, x right, y down.
+    cam.rotation = rotation_times_rz(
+        [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]],
+        -azimuth_deg,
+    );
+    cam
+}
+
+fn rotation_times_rz(a: [[f64; 3]; 3], deg: f64) -> [[f64; 3]; 3] {
+    let (s, c) = deg.to_radians().sin_cos();
+    let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+    let mut out = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            out[i][j] = (0..3).map(|k| a[i][k] * rz[k][j]).sum();
+        }
+    }
+    out
+}
+
+#[test]
+fn pinhole_roi_matches_the_field_of_view() {
+    let cam = level_camera(30.0, 320.0, [0.0; 5]);
+    let roi = Roi::of_camera(&cam, DEFAULT_DEPTH_M);
+    // Left edge at u = −0.5 looks 320.5 px left of the axis, right edge 319.5 px.
+    let left = (320.5f64 / 320.0).atan().to_degrees();
+    let right = (319.5f64 / 320.0).atan().to_degrees();
+    assert!((roi.max_deg - (30.0 + left)).abs() < 1e-9, "{roi:?}");
+    assert!((roi.min_deg - (30.0 - right)).abs() < 1e-9, "{roi:?}");
+    assert!(roi.contains(30.0) && !roi.contains(-20.0) && !roi.contains(80.0));
+}
+
+#[test]
+fn rear_camera_roi_wraps_across_180() {
+    let rig = shipped();
+    let rear = rig.camera("rear").expect("shipped rig has a rear camera");
+    let roi = Roi::of_camera(rear, DEFAULT_DEPTH_M);
+    assert!(roi.wraps(), "{roi:?}");
+    assert!(roi.min_deg > 90.0 && roi.max_deg < -90.0, "{roi:?}");
+    assert!(roi.contains(180.0) && roi.contains(-179.0) && !roi.contains(0.0));
+    assert!((roi.width_deg() - (roi.max_deg + 360.0 - roi.min_deg)).abs() < 1e-9);
+    let centre = roi.center_deg();
+    assert!(centre.abs() > 170.0, "centre {centre}");
+}
+
+#[test]
+fn neighbouring_rois_overlap_or_leave_gaps() {
+    // 90°-wide cameras 60° apart overlap by about 30°.
+    let wide: Vec<Roi> = (0..6)
+        .map(|i| Roi::of_camera(&level_camera(-60.0 * f64::from(i), 320.0, [0.0; 5]), 10.0))
+        .collect();
+    for i in 0..6 {
+        let o = wide[i].overlap_deg(&wide[(i + 1) % 6]);
+        assert!((o - 30.0).abs() < 0.2, "wide {i}: overlap {o}");
+    }
+    // 800 px focal length: about 43.6° wide, leaving a 16.4° gap.
+    let narrow: Vec<Roi> = (0..6)
+        .map(|i| Roi::of_camera(&level_camera(-60.0 * f64::from(i), 800.0, [0.0; 5]), 10.0))
+        .collect();
+    let width = 2.0 * (320.0f64 / 800.0).atan().to_degrees();
+    for i in 0..6 {
+        let o = narrow[i].overlap_deg(&narrow[(i + 1) % 6]);
+        assert!((o - (width - 60.0)).abs() < 0.2, "narrow {i}: gap {o}");
+        assert!(o < 0.0);
+    }
+    // The shipped rig covers the full circle: every neighbour pair overlaps.
+    let rig = shipped();
+    let rois: Vec<Roi> = rig
+        .cameras
+        .iter()
+        .map(|c| Roi::of_camera(c, DEFAULT_DEPTH_M))
+        .collect();
+    for i in 0..rois.len() {
+        let o = rois[i].overlap_deg(&rois[(i + 1) % rois.len()]);
+        assert!(o > 0.0, "{} / next: {o}", rig.cameras[i].name);
+    }
+}
+
+#[test]
+fn distorted_roi_is_wider_than_its_corner_only_estimate() {
+    let corners = [(-0.5, -0.5), (639.5, -0.5), (-0.5, 479.5), (639.5, 479.5)];
+    // Pincushion: edge midpoints reach further out than the corners.
+    let pincushion = level_camera(0.0, 400.0, [0.25, 0.05, 0.0, 0.0, 0.0]);
+    let full = Roi::of_camera(&pincushion, 10.0);
+    let corner_only = Roi::of_pixels(&pincushion, 10.0, &corners, true);
+    assert!(
+        full.width_deg() > corner_only.width_deg() + 1.0,
+        "{full:?} vs {corner_only:?}"
+    );
+    // Barrel: ignoring the distortion underestimates the field of view.
+    let barrel = level_camera(0.0, 400.0, [-0.3, 0.08, 0.0, 0.0, 0.0]);
+    let full = Roi::of_camera(&barrel, 10.0);
+    let ignoring = Roi::of_pixels(&barrel, 10.0, &corners, false);
+    assert!(
+        full.width_deg() > ignoring.width_deg() + 1.0,
+        "{full:?} vs {ignoring:?}"
+    );
+    // The whole border projects back onto the border: the ROI edges are
+    // where the image edges are.
+    let m = CameraModel::new(&barrel);
+    for (u, v) in border_pixels(640, 480, 32) {
+        let (x, y) = m.undistort_normalized(u, v);
+        let (u2, v2, _) = m.project_unchecked([1.0, -x, -y]).expect("in front");
+        assert!(
+            (u2 - u).abs() < 1e-6 && (v2 - v).abs() < 1e-6,
+            "({u}, {v}) -> ({u2}, {v2})"
+        );
+    }
+}
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hydraview"))
+}
+
+#[test]
+fn rig_show_prints_roi_toi_and_overlap_per_camera() {
+    let out = bin()
+        .args(["rig", "show", SHIPPED])
+        .output()
+        .expect("run hydraview");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).expect("utf-8");
+    let rig = shipped();
+    for cam in &rig.cameras {
+        let line = text
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(cam.name.as_str()))
+            .unwrap_or_else(|| panic!("no row for {}:\n{text}", cam.name));
+        let cols: Vec<f64> = line
+            .split_whitespace()
+            .skip(1)
+            .take(6)
+            .map(|s| s.parse().expect("number"))
+            .collect();
+        let roi = Roi::of_camera(cam, DEFAULT_DEPTH_M);
+        assert!(
+            (cols[0] - roi.min_deg).abs() < 0.006 && (cols[1] - roi.max_deg).abs() < 0.006,
+            "{line}"
+        );
+        assert!((cols[3] - roi.center_deg()).abs() < 0.006, "{line}");
+        let toi = hydraview::toi::nominal_toi_ns(&rig.lidar, &roi) as f64 / 1e6;
+        assert!((cols[4] - toi).abs() < 0.006, "{line}");
+        assert!((0.0..100.0).contains(&cols[4]));
+    }
+    let bad = bin()
+        .args(["rig", "show", "/nonexistent/rig.toml"])
+        .output()
+        .expect("run");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("/nonexistent/rig.toml"));
+}
+
+#[test]
+fn calib_project_writes_one_row_per_point_and_camera() {
+    let dir = std::env::temp_dir().join(format!("hydraview-calib-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let input = dir.join("points.csv");
+    let output = dir.join("out.csv");
+    // Front, rear, left and a point at the LiDAR origin; an extra column.
+    std::fs::write(
+        &input,
+        "intensity,x,y,z\n7,10.0,0.2,0.1\n7,-10.0,0.0,0.0\n7,0.0,10.0,-0.5\n",
+    )
+    .expect("write");
+    let out = bin()
+        .args(["calib", "project", "--rig", SHIPPED, "--points"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&output)
+        .output()
+        .expect("run hydraview");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&output).expect("output written");
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("point,camera,u,v,depth,visible"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let rig = shipped();
+    assert_eq!(rows.len(), 3 * rig.cameras.len());
+    let pts = [[10.0, 0.2, 0.1], [-10.0, 0.0, 0.0], [0.0, 10.0, -0.5]];
+    for row in &rows {
+        assert_eq!(row.len(), 6, "{row:?}");
+        let i: usize = row[0].parse().expect("index");
+        let cam = rig.camera(row[1]).expect("camera name");
+        let m = CameraModel::new(cam);
+        let depth: f64 = row[4].parse().expect("depth");
+        match m.project_unchecked(pts[i]) {
+            Some((u, v, z)) => {
+                let (ru, rv): (f64, f64) = (row[2].parse().expect("u"), row[3].parse().expect("v"));
+                assert!(
+                    (ru - u).abs() < 1e-5 && (rv - v).abs() < 1e-5 && (depth - z).abs() < 1e-5,
+                    "{row:?}"
+                );
+                assert_eq!(row[5] == "true", m.contains(u, v), "{row:?}");
+            }
+            None => {
+                assert!(
+                    row[2].is_empty() && row[3].is_empty() && row[5] == "false" && depth <= 0.0,
+                    "{row:?}"
+                );
+            }
+        }
+    }
+    let visible_in = |point: &str| -> Vec<&str> {
+        rows.iter()
+            .filter(|r| r[0] == point && r[5] == "true")
+            .map(|r| r[1])
+            .collect()
+    };
+    assert_eq!(visible_in("0"), ["front"]);
+    assert_eq!(visible_in("1"), ["rear"]);
+    assert!(visible_in("2").contains(&"front_left") || visible_in("2").contains(&"rear_left"));
+
+    std::fs::write(&input, "x,y\n1,2\n").expect("write");
+    let bad = bin()
+        .args(["calib", "project", "--rig", SHIPPED, "--points"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&output)
+        .output()
+        .expect("run");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("`z`"));
+    std::fs::remove_dir_all(&dir).ok();
+}
