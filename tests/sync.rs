@@ -1,0 +1,574 @@
+//! Algorithm 1 under simulated clocks: jittered 30 fps cameras with their own
+//! phase, drops, stalls and late deliveries, driven through the sans-IO
+//! synchronizers exactly as the pipeline would drive them.
+
+use hydraview::sync::{
+    FrameStamp, ScanSync, StreamingSync, SyncConfig, SyncError, SyncStatus, Synchronizer,
+    ThresholdEstimator, ThresholdMode,
+};
+
+const MS: u64 = 1_000_000;
+const PERIOD: f64 = 1e9 / 30.0;
+const SCAN: u64 = 100 * MS;
+const CAMS: usize = 6;
+
+/// SplitMix64 with Box–Muller: reproducible noise without a dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn normal(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// Frame times of one camera: normal intervals, a phase, optional drops and
+/// an optional stall time after which no frame comes.
+fn camera_frames(
+    rng: &mut Rng,
+    start: u64,
+    end: u64,
+    sigma_ns: f64,
+    drop_p: f64,
+    stall_at: Option<u64>,
+) -> Vec<FrameStamp> {
+    let mut out = Vec::new();
+    let mut t = start as f64 + rng.uniform() * PERIOD;
+    let mut seq = 0u64;
+    while (t as u64) < end {
+        if stall_at.is_some_and(|s| t as u64 >= s) {
+            break;
+        }
+        if rng.uniform() >= drop_p {
+            out.push(FrameStamp {
+                seq,
+                time_ns: t as u64,
+            });
+        }
+        seq += 1;
+        t += PERIOD + sigma_ns * rng.normal();
+    }
+    out
+}
+
+/// The time the sweep crosses camera `c`'s ROI centre in the scan that ends
+/// at `scan_end`: cameras spread evenly over the revolution.
+fn target(scan_end: u64, c: usize) -> u64 {
+    scan_end - SCAN + (SCAN * (2 * c as u64 + 1)) / (2 * CAMS as u64)
+}
+
+enum Event {
+    Frame(usize, FrameStamp),
+    ScanEnd(u64),
+}
+
+/// Runs a whole-scan synchronizer over the frames; frames arrive `latency`
+/// after their timestamp. Returns every scan with the time it came out.
+fn run_scans(
+    frames: &[Vec<FrameStamp>],
+    latency: u64,
+    scans: u64,
+    t0: u64,
+    config: SyncConfig,
+) -> Vec<(u64, ScanSync)> {
+    let mut events: Vec<(u64, Event)> = Vec::new();
+    for (c, fs) in frames.iter().enumerate() {
+        for f in fs {
+            events.push((f.time_ns + latency, Event::Frame(c, *f)));
+        }
+    }
+    for k in 1..=scans {
+        events.push((t0 + k * SCAN, Event::ScanEnd(k)));
+    }
+    events.sort_by_key(|(t, _)| *t);
+
+    let mut sync = Synchronizer::new(CAMS, config).unwrap();
+    let mut out = Vec::new();
+    let drain = |sync: &mut Synchronizer, now: u64, out: &mut Vec<(u64, ScanSync)>| {
+        while let Some(s) = sync.poll(now) {
+            out.push((now, s));
+        }
+    };
+    for (now, ev) in events {
+        // Honour deadlines that fall before this event, as a timer would.
+        while let Some(d) = sync.next_deadline() {
+            if d >= now {
+                break;
+            }
+            let before = out.len();
+            drain(&mut sync, d, &mut out);
+            if out.len() == before && sync.next_deadline() == Some(d) {
+                break;
+            }
+        }
+        match ev {
+            Event::Frame(c, f) => sync.push_frame(c, f).unwrap(),
+            Event::ScanEnd(k) => {
+                let end = t0 + k * SCAN;
+                let targets: Vec<u64> = (0..CAMS).map(|c| target(end, c)).collect();
+                sync.begin_scan(k, &targets).unwrap();
+            }
+        }
+        drain(&mut sync, now, &mut out);
+    }
+    out
+}
+
+fn nearest(frames: &[FrameStamp], target: u64) -> FrameStamp {
+    *frames
+        .iter()
+        .min_by_key(|f| (f.time_ns as i64 - target as i64).unsigned_abs())
+        .unwrap()
+}
+
+#[test]
+fn jittered_cameras_get_nearest_frame_within_threshold() {
+    let mut rng = Rng(7);
+    let t0 = 1_000_000_000u64;
+    let scans = 60;
+    let frames: Vec<_> = (0..CAMS)
+        .map(|_| {
+            camera_frames(
+                &mut rng,
+                t0 - SCAN,
+                t0 + (scans + 2) * SCAN,
+                1.5e6,
+                0.0,
+                None,
+            )
+        })
+        .collect();
+    let out = run_scans(&frames, 0, scans, t0, SyncConfig::default());
+    assert_eq!(out.len(), scans as usize);
+    let mut worst_gap = 0u64;
+    for (_, s) in &out {
+        assert_eq!(s.decisions.len(), CAMS);
+        for d in &s.decisions {
+            assert_eq!(d.status, SyncStatus::Fresh, "scan {} {:?}", s.scan_seq, d);
+            let f = d.frame.unwrap();
+            let want = nearest(&frames[d.camera], d.target_ns);
+            assert_eq!(f, want, "scan {} camera {}", s.scan_seq, d.camera);
+            assert_eq!(d.gap_ns, f.time_ns as i64 - d.target_ns as i64);
+            assert!(d.gap_ns.unsigned_abs() <= d.threshold_ns);
+            worst_gap = worst_gap.max(d.gap_ns.unsigned_abs());
+        }
+    }
+    // Nearest-frame selection at 30 fps can never be worse than half a
+    // period plus jitter; the paper measured about 16 ms.
+    assert!(worst_gap < 21 * MS, "worst gap {worst_gap} ns");
+}
+
+#[test]
+fn dropped_frames_still_give_nearest_and_flag_late_gaps() {
+    let mut rng = Rng(11);
+    let t0 = 1_000_000_000u64;
+    let scans = 80;
+    let frames: Vec<_> = (0..CAMS)
+        .map(|_| {
+            camera_frames(
+                &mut rng,
+                t0 - SCAN,
+                t0 + (scans + 2) * SCAN,
+                1.0e6,
+                0.15,
+                None,
+            )
+        })
+        .collect();
+    let out = run_scans(&frames, 0, scans, t0, SyncConfig::default());
+    assert_eq!(out.len(), scans as usize);
+    let mut late = 0;
+    for (_, s) in &out {
+        for d in &s.decisions {
+            let f = d
+                .frame
+                .expect("drops never leave a camera without a frame here");
+            // The wait ends at target + threshold (or when the scan is
+            // handed in, if later): the choice is the nearest of the frames
+            // taken by then (any nearer one would have been Fresh).
+            let decided_by = (d.target_ns + d.threshold_ns).max(t0 + s.scan_seq * SCAN);
+            let by_deadline: Vec<FrameStamp> = frames[d.camera]
+                .iter()
+                .copied()
+                .filter(|x| x.time_ns <= decided_by)
+                .collect();
+            assert_eq!(f, nearest(&by_deadline, d.target_ns), "{d:?}");
+            if d.status == SyncStatus::Fresh {
+                assert_eq!(f, nearest(&frames[d.camera], d.target_ns));
+            }
+            match d.status {
+                SyncStatus::Fresh => assert!(d.gap_ns.unsigned_abs() <= d.threshold_ns),
+                SyncStatus::Late => {
+                    late += 1;
+                    assert!(d.gap_ns.unsigned_abs() > d.threshold_ns);
+                }
+                SyncStatus::Missing => panic!("unexpected missing {d:?}"),
+            }
+        }
+    }
+    // With 15 % drops some targets fall into a hole of two periods.
+    assert!(late > 0, "no late decision in {} scans", out.len());
+}
+
+#[test]
+fn threshold_stays_sane_with_drops() {
+    let mut rng = Rng(5);
+    let frames = camera_frames(&mut rng, 0, 20_000 * MS, 1.0e6, 0.1, None);
+    let mut sync = Synchronizer::new(1, SyncConfig::default()).unwrap();
+    for f in &frames {
+        sync.push_frame(0, *f).unwrap();
+    }
+    let want = (PERIOD + 3.891 * 1.0e6) / 2.0;
+    let got = sync.threshold_ns(0).unwrap() as f64;
+    assert!((got - want).abs() / want < 0.03, "got {got}, want {want}");
+}
+
+#[test]
+fn stalled_camera_is_missing_and_does_not_hold_the_others() {
+    let mut rng = Rng(3);
+    let t0 = 1_000_000_000u64;
+    let scans = 40;
+    let stall = t0 + 1_000 * MS;
+    let frames: Vec<_> = (0..CAMS)
+        .map(|c| {
+            let s = (c == 3).then_some(stall);
+            camera_frames(&mut rng, t0 - SCAN, t0 + (scans + 2) * SCAN, 1.0e6, 0.0, s)
+        })
+        .collect();
+    let config = SyncConfig::default();
+    let out = run_scans(&frames, 0, scans, t0, config);
+    assert_eq!(out.len(), scans as usize);
+    let mut missing = 0;
+    for (emitted, s) in &out {
+        for d in &s.decisions {
+            if d.camera != 3 {
+                assert_eq!(d.status, SyncStatus::Fresh, "{d:?}");
+                continue;
+            }
+            if d.target_ns > stall + config.stale_after_ns + 40 * MS {
+                assert_eq!(d.status, SyncStatus::Missing, "{d:?}");
+                assert_eq!(d.frame, None);
+                missing += 1;
+            }
+        }
+        // The scan comes out no later than the stalled camera's deadline.
+        let last = s
+            .decisions
+            .iter()
+            .map(|d| d.target_ns + d.threshold_ns)
+            .max()
+            .unwrap();
+        let scan_end = t0 + s.scan_seq * SCAN;
+        assert!(
+            *emitted <= last.max(scan_end),
+            "scan {} held until {emitted}",
+            s.scan_seq
+        );
+    }
+    assert!(missing >= 25, "only {missing} missing decisions");
+}
+
+/// Frames with a fixed 20 ms threshold and a fixed history, for the
+/// hand-checked waiting cases.
+fn fixed_sync() -> Synchronizer {
+    let config = SyncConfig {
+        threshold: ThresholdMode::FixedNs(20 * MS),
+        ..SyncConfig::default()
+    };
+    Synchronizer::new(2, config).unwrap()
+}
+
+fn fs(seq: u64, ms: u64) -> FrameStamp {
+    FrameStamp {
+        seq,
+        time_ns: ms * MS,
+    }
+}
+
+#[test]
+fn waits_for_a_frame_after_the_scan_and_takes_it_when_it_comes() {
+    let mut sync = fixed_sync();
+    sync.push_frame(0, fs(0, 980)).unwrap();
+    sync.push_frame(1, fs(0, 1005)).unwrap();
+    sync.begin_scan(1, &[1000, 1000].map(|t| t * MS)).unwrap();
+    // Camera 1 already has a frame after the target: decided. Camera 0's
+    // newest is 20 ms before the target: a nearer one may still come.
+    assert_eq!(sync.poll(1000 * MS), None);
+    let pend = sync.pending_decisions().unwrap();
+    assert!(pend[0].is_none());
+    assert_eq!(pend[1].unwrap().gap_ns, 5 * MS as i64);
+    assert_eq!(sync.next_deadline(), Some(1020 * MS));
+    assert_eq!(sync.poll(1010 * MS), None);
+    sync.push_frame(0, fs(1, 1013)).unwrap();
+    let s = sync.poll(1014 * MS).expect("decided when the frame came");
+    assert_eq!(s.scan_seq, 1);
+    assert_eq!(s.decisions[0].status, SyncStatus::Fresh);
+    assert_eq!(s.decisions[0].frame, Some(fs(1, 1013)));
+    assert_eq!(s.decisions[0].gap_ns, 13 * MS as i64);
+    assert_eq!(sync.next_deadline(), None);
+}
+
+#[test]
+fn waiting_ends_at_the_deadline_with_late_or_missing() {
+    let mut sync = fixed_sync();
+    // Camera 0: newest frame 30 ms before target, next one 35 ms after.
+    sync.push_frame(0, fs(0, 970)).unwrap();
+    sync.begin_scan(7, &[1000 * MS, 1000 * MS]).unwrap();
+    assert_eq!(sync.poll(1000 * MS), None);
+    // Waiting is bounded by the threshold, not by the 30 ms gap.
+    assert_eq!(sync.next_deadline(), Some(1020 * MS));
+    assert_eq!(sync.poll(1019 * MS), None);
+    let s = sync.poll(1020 * MS).expect("deadline passed");
+    assert_eq!(s.decisions[0].status, SyncStatus::Late);
+    assert_eq!(s.decisions[0].frame, Some(fs(0, 970)));
+    assert_eq!(s.decisions[0].gap_ns, -30 * MS as i64);
+    // Camera 1 never sent a frame.
+    assert_eq!(s.decisions[1].status, SyncStatus::Missing);
+    assert_eq!(s.decisions[1].frame, None);
+    // The late frame after the deadline belongs to no decided scan.
+    sync.push_frame(0, fs(1, 1035)).unwrap();
+    assert_eq!(sync.poll(1040 * MS), None);
+}
+
+#[test]
+fn early_frame_ends_the_wait_before_the_threshold() {
+    let mut sync = fixed_sync();
+    sync.push_frame(0, fs(0, 995)).unwrap();
+    sync.push_frame(1, fs(0, 1001)).unwrap();
+    sync.begin_scan(2, &[1000 * MS, 1000 * MS]).unwrap();
+    // A frame nearer than 5 ms would have to be stamped before 1005 ms.
+    assert_eq!(sync.poll(1000 * MS), None);
+    assert_eq!(sync.next_deadline(), Some(1005 * MS));
+    let s = sync.poll(1005 * MS).unwrap();
+    assert_eq!(s.decisions[0].frame, Some(fs(0, 995)));
+    assert_eq!(s.decisions[0].status, SyncStatus::Fresh);
+}
+
+#[test]
+fn delivery_slack_extends_the_wait() {
+    let config = SyncConfig {
+        threshold: ThresholdMode::FixedNs(20 * MS),
+        delivery_slack_ns: 30 * MS,
+        ..SyncConfig::default()
+    };
+    let mut sync = Synchronizer::new(1, config).unwrap();
+    sync.push_frame(0, fs(0, 985)).unwrap();
+    sync.begin_scan(1, &[1000 * MS]).unwrap();
+    assert_eq!(sync.poll(1020 * MS), None);
+    // Stamped at 1003 ms but delivered 28 ms later: still awaited.
+    sync.push_frame(0, fs(1, 1003)).unwrap();
+    let s = sync.poll(1031 * MS).unwrap();
+    assert_eq!(s.decisions[0].frame, Some(fs(1, 1003)));
+}
+
+#[test]
+fn new_scan_forces_the_undecided_one_out_in_order() {
+    let mut sync = fixed_sync();
+    sync.push_frame(0, fs(0, 990)).unwrap();
+    sync.begin_scan(1, &[1000 * MS, 1000 * MS]).unwrap();
+    assert_eq!(sync.poll(1001 * MS), None);
+    sync.begin_scan(2, &[1100 * MS, 1100 * MS]).unwrap();
+    let s1 = sync.poll(1002 * MS).unwrap();
+    assert_eq!(s1.scan_seq, 1);
+    assert_eq!(s1.decisions[0].status, SyncStatus::Fresh);
+    assert_eq!(s1.decisions[1].status, SyncStatus::Missing);
+    assert_eq!(sync.poll(1002 * MS), None);
+}
+
+#[test]
+fn bad_input_is_a_typed_error() {
+    let mut sync = fixed_sync();
+    sync.push_frame(0, fs(0, 100)).unwrap();
+    assert_eq!(
+        sync.push_frame(0, fs(1, 100)),
+        Err(SyncError::FrameOutOfOrder {
+            camera: 0,
+            seq: 1,
+            time_ns: 100 * MS,
+            previous_ns: 100 * MS
+        })
+    );
+    assert_eq!(
+        sync.push_frame(2, fs(0, 1)),
+        Err(SyncError::NoSuchCamera {
+            camera: 2,
+            cameras: 2
+        })
+    );
+    assert!(matches!(
+        sync.begin_scan(4, &[1]),
+        Err(SyncError::TargetCount {
+            scan_seq: 4,
+            given: 1,
+            cameras: 2
+        })
+    ));
+    let bad = SyncConfig {
+        window: 1,
+        ..SyncConfig::default()
+    };
+    assert!(matches!(
+        Synchronizer::new(6, bad),
+        Err(SyncError::InvalidConfig {
+            field: "window",
+            ..
+        })
+    ));
+    assert!(sync
+        .set_threshold_mode(0, ThresholdMode::FixedNs(0))
+        .is_err());
+}
+
+#[test]
+fn threshold_estimate_converges_to_the_generated_distribution() {
+    for (seed, sigma) in [(1u64, 0.5e6), (2, 1.0e6), (3, 2.0e6)] {
+        let mut rng = Rng(seed);
+        let mut est = ThresholdEstimator::new(300, 10);
+        let mut t = 0u64;
+        let mut seq = 0u64;
+        let mut hidden_drops = 0u64;
+        for _ in 0..2_000 {
+            let dt = (PERIOD + sigma * rng.normal()) as u64;
+            t += dt;
+            // 3 % of the frames vanish without a sequence gap (dropped in
+            // the camera), so only the median rule can see them.
+            if rng.uniform() < 0.03 {
+                hidden_drops += 1;
+                continue;
+            }
+            est.push_frame(seq, t);
+            seq += 1;
+        }
+        let s = est.stats().unwrap();
+        let want = (PERIOD + 3.891 * sigma) / 2.0;
+        let got = s.threshold_ns as f64;
+        assert!(
+            (got - want).abs() / want < 0.03,
+            "sigma {sigma}: got {got}, want {want} ({s:?})"
+        );
+        assert!((s.std_ns - sigma).abs() / sigma < 0.15, "{s:?}");
+        assert!(s.dropped_in_window > 0 && hidden_drops > 0);
+    }
+}
+
+#[test]
+fn streaming_decides_each_camera_as_its_sector_is_swept() {
+    let mut rng = Rng(21);
+    let t0 = 1_000_000_000u64;
+    let scans = 30u64;
+    let frames: Vec<_> = (0..CAMS)
+        .map(|_| {
+            camera_frames(
+                &mut rng,
+                t0 - SCAN,
+                t0 + (scans + 2) * SCAN,
+                1.0e6,
+                0.0,
+                None,
+            )
+        })
+        .collect();
+    // Sector c of scan k is swept when the sweep leaves the camera's ROI,
+    // half a sector after its centre.
+    let half_sector = SCAN / (2 * CAMS as u64);
+    let mut events: Vec<(u64, Event)> = Vec::new();
+    for (c, fsv) in frames.iter().enumerate() {
+        for f in fsv {
+            events.push((f.time_ns, Event::Frame(c, *f)));
+        }
+    }
+    for k in 1..=scans {
+        for c in 0..CAMS {
+            let end = t0 + k * SCAN;
+            let t = target(end, c) + half_sector;
+            events.push((t, Event::ScanEnd(k * 100 + c as u64)));
+        }
+    }
+    events.sort_by_key(|(t, _)| *t);
+    let mut sync = StreamingSync::new(CAMS, SyncConfig::default()).unwrap();
+    let mut decided = Vec::new();
+    for (now, ev) in events {
+        while let Some(d) = sync.next_deadline() {
+            if d >= now {
+                break;
+            }
+            match sync.poll(d.max(1)) {
+                Some(x) => decided.push((d, x)),
+                None => break,
+            }
+        }
+        match ev {
+            Event::Frame(c, f) => sync.push_frame(c, f).unwrap(),
+            Event::ScanEnd(code) => {
+                let (k, c) = (code / 100, (code % 100) as usize);
+                sync.sector_swept(c, k, target(t0 + k * SCAN, c)).unwrap();
+            }
+        }
+        while let Some(x) = sync.poll(now) {
+            decided.push((now, x));
+        }
+    }
+    assert_eq!(decided.len(), (scans as usize) * CAMS);
+    for (at, sd) in &decided {
+        let d = sd.decision;
+        assert_eq!(d.target_ns, target(t0 + sd.scan_seq * SCAN, d.camera));
+        assert_eq!(d.status, SyncStatus::Fresh, "{sd:?}");
+        assert_eq!(d.frame.unwrap(), nearest(&frames[d.camera], d.target_ns));
+        // Decided within the threshold of the target, not at scan end: the
+        // front camera's view is ready ~80 ms before the revolution is over.
+        assert!(
+            *at <= d.target_ns + d.threshold_ns.max(half_sector),
+            "{sd:?} at {at}"
+        );
+        let scan_end = t0 + sd.scan_seq * SCAN;
+        if d.camera == 0 {
+            assert!(
+                *at + 50 * MS < scan_end,
+                "{sd:?} at {at}, scan end {scan_end}"
+            );
+        }
+    }
+    // Every camera's decisions come in scan order.
+    for c in 0..CAMS {
+        let seqs: Vec<u64> = decided
+            .iter()
+            .filter(|(_, d)| d.decision.camera == c)
+            .map(|(_, d)| d.scan_seq)
+            .collect();
+        assert!(seqs.windows(2).all(|w| w[0] < w[1]), "camera {c}: {seqs:?}");
+    }
+}
+
+#[test]
+fn streaming_stalled_camera_goes_missing_alone() {
+    let config = SyncConfig {
+        threshold: ThresholdMode::FixedNs(20 * MS),
+        ..SyncConfig::default()
+    };
+    let mut sync = StreamingSync::new(2, config).unwrap();
+    sync.push_frame(0, fs(0, 10)).unwrap();
+    sync.push_frame(1, fs(0, 12)).unwrap();
+    sync.push_frame(0, fs(1, 1002)).unwrap();
+    sync.sector_swept(0, 9, 1000 * MS).unwrap();
+    sync.sector_swept(1, 9, 1000 * MS).unwrap();
+    let first = sync.poll(1003 * MS).unwrap();
+    assert_eq!(first.decision.camera, 0);
+    assert_eq!(first.decision.status, SyncStatus::Fresh);
+    assert_eq!(sync.poll(1003 * MS), None);
+    assert_eq!(sync.next_deadline(), Some(1020 * MS));
+    let second = sync.poll(1020 * MS).unwrap();
+    assert_eq!(second.decision.camera, 1);
+    assert_eq!(second.decision.status, SyncStatus::Missing);
+    assert_eq!(sync.next_deadline(), None);
+}
