@@ -12,6 +12,7 @@ pub mod pcap;
 pub mod point;
 pub mod position;
 pub mod replay;
+pub mod scan;
 pub mod udp;
 
 pub use model::{Model, ReturnMode};
