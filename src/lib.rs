@@ -4,9 +4,12 @@
 //! projection, fusion) and the pieces the binary composes. See
 //! `../shared/DESIGN.md` for the architecture.
 
+pub mod fusion;
+pub mod overlay;
 pub mod projection;
 pub mod rig;
 pub mod roi;
+pub mod sync;
 pub mod toi;
 
 pub use camera;

@@ -1,0 +1,295 @@
+//! Points into one camera's layers: ROI filter (Formula 8), projection
+//! (Formula 9), and a z-buffer so the nearest point owns each pixel.
+
+use velodyne::{MonoNs, Point};
+
+use super::cloud::ColoredPoint;
+use super::layout::{CameraLayersMut, LayerKind};
+use crate::projection::CameraModel;
+use crate::roi::Roi;
+
+/// Formula 8 without a per-point `atan2`: a point is in the ROI when the
+/// angle between its horizontal direction and the ROI centre is at most
+/// half the ROI width, i.e. `ĉ·(x, y) ≥ cos(half)·|(x, y)|`. Same answer as
+/// [`Roi::contains`] of `atan2(y, x)` except within float rounding of the
+/// two edges.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AzimuthFilter {
+    cx: f32,
+    cy: f32,
+    cos_half: f32,
+}
+
+impl AzimuthFilter {
+    /// The filter of an ROI.
+    pub fn new(roi: &Roi) -> AzimuthFilter {
+        let c = roi.center_deg().to_radians();
+        let half = (roi.width_deg() / 2.0).to_radians();
+        AzimuthFilter {
+            cx: c.cos() as f32,
+            cy: c.sin() as f32,
+            cos_half: half.cos() as f32,
+        }
+    }
+
+    /// Whether the LiDAR-frame point `(x, y, ·)` lies in the ROI's azimuths.
+    #[inline]
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        self.cx * x + self.cy * y >= self.cos_half * (x * x + y * y).sqrt()
+    }
+}
+
+/// How the depth layer is brought back to "no point" before fusing.
+///
+/// The buffer is usually a recycled shared-memory sample still holding an
+/// older view. `Fill` clears the whole depth layer (1.2 MB at 640×480);
+/// `Tracked` zeroes only the pixels listed (the ones a previous fuse into
+/// this same memory wrote) and records the new ones, a few thousand
+/// instead of 300 k; the other point layers need no clearing because they
+/// are only valid where depth is non-zero.
+#[derive(Debug, Default)]
+pub enum DepthClear<'a> {
+    /// Zero the whole depth layer.
+    #[default]
+    Fill,
+    /// Zero the listed pixel indices, then replace the list with the pixels
+    /// this fuse writes. The list must describe this buffer's current
+    /// content (start with an all-zero depth layer and an empty list).
+    Tracked(&'a mut Vec<u32>),
+    /// The depth layer is already all zeros (a fresh buffer).
+    AlreadyClear,
+}
+
+/// Where the colored points of one camera go.
+#[derive(Debug)]
+pub struct CloudOut<'a> {
+    /// Camera index written into every point.
+    pub camera: u8,
+    /// Points are appended; the vector is not cleared.
+    pub points: &'a mut Vec<ColoredPoint>,
+}
+
+/// Options of [`fuse_camera_with`].
+#[derive(Debug, Default)]
+pub struct FuseOptions<'a> {
+    /// Depth clearing strategy.
+    pub clear: DepthClear<'a>,
+    /// Colored point cloud output; needs the RGB layer already filled.
+    pub cloud: Option<CloudOut<'a>>,
+}
+
+/// What happened to the points of one fuse.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FuseStats {
+    /// Points given.
+    pub input: usize,
+    /// Points inside the ROI's azimuths.
+    pub in_roi: usize,
+    /// Points that projected inside the image.
+    pub in_image: usize,
+    /// Pixels that got their first point.
+    pub new_pixels: usize,
+    /// Points that replaced a farther point on their pixel.
+    pub replaced: usize,
+    /// Points hidden by a nearer (or equally near, earlier) point.
+    pub occluded: usize,
+    /// Depth pixels zeroed before fusing.
+    pub cleared: usize,
+}
+
+/// Why a fuse could not run: always a mismatch between model and layout.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum FuseError {
+    /// The layers have no depth layer, which the z-buffer needs.
+    #[error("fusion needs a depth layer")]
+    NoDepthLayer,
+    /// The colored cloud was asked for without an RGB layer.
+    #[error("camera {camera}: colored cloud needs the RGB layer")]
+    NoRgbLayer {
+        /// Camera index of the cloud.
+        camera: u8,
+    },
+    /// Layers and camera model disagree on the image size.
+    #[error("camera model is {model_w}×{model_h} but the layers are {layers_w}×{layers_h}")]
+    SizeMismatch {
+        /// Model width.
+        model_w: u32,
+        /// Model height.
+        model_h: u32,
+        /// Layers width.
+        layers_w: u32,
+        /// Layers height.
+        layers_h: u32,
+    },
+    /// A layer slice of the wrong length.
+    #[error("layer `{}` has {got} elements, expected {expected}", kind.name())]
+    LayerLength {
+        /// The layer.
+        kind: LayerKind,
+        /// Expected elements.
+        expected: usize,
+        /// Elements given.
+        got: usize,
+    },
+}
+
+/// Fuses `points` into one camera's layers, clearing the whole depth layer
+/// first. `frame_time_ns` is the chosen frame's exposure midpoint, the
+/// reference of the time-offset layer. The RGB layer is not touched.
+pub fn fuse_camera(
+    model: &CameraModel,
+    roi: &Roi,
+    points: &[Point],
+    frame_time_ns: MonoNs,
+    layers: &mut CameraLayersMut<'_>,
+) -> Result<FuseStats, FuseError> {
+    fuse_camera_with(
+        model,
+        roi,
+        points,
+        frame_time_ns,
+        layers,
+        FuseOptions::default(),
+    )
+}
+
+/// [`fuse_camera`] with a choice of depth clearing and an optional colored
+/// point cloud, all in one pass over the points.
+pub fn fuse_camera_with(
+    model: &CameraModel,
+    roi: &Roi,
+    points: &[Point],
+    frame_time_ns: MonoNs,
+    layers: &mut CameraLayersMut<'_>,
+    options: FuseOptions<'_>,
+) -> Result<FuseStats, FuseError> {
+    check_layers(model, layers)?;
+    let FuseOptions { clear, cloud } = options;
+    let width = layers.width as usize;
+    let depth = layers.depth.as_deref_mut().ok_or(FuseError::NoDepthLayer)?;
+    let rgb = layers.rgb.as_deref();
+    let mut cloud = match cloud {
+        Some(c) if rgb.is_none() => return Err(FuseError::NoRgbLayer { camera: c.camera }),
+        c => c,
+    };
+    let mut stats = FuseStats {
+        input: points.len(),
+        ..FuseStats::default()
+    };
+    let mut track = match clear {
+        DepthClear::Fill => {
+            depth.fill(0.0);
+            stats.cleared = depth.len();
+            None
+        }
+        DepthClear::Tracked(list) => {
+            for &i in list.iter() {
+                if let Some(d) = depth.get_mut(i as usize) {
+                    *d = 0.0;
+                }
+            }
+            stats.cleared = list.len();
+            list.clear();
+            Some(list)
+        }
+        DepthClear::AlreadyClear => None,
+    };
+    let mut intensity = layers.intensity.as_deref_mut();
+    let mut ring = layers.ring.as_deref_mut();
+    let mut time = layers.time_offset_us.as_deref_mut();
+
+    let filter = AzimuthFilter::new(roi);
+    for p in points {
+        if !filter.contains(p.x, p.y) {
+            continue;
+        }
+        stats.in_roi += 1;
+        let Some(q) = model.project([p.x, p.y, p.z]) else {
+            continue;
+        };
+        stats.in_image += 1;
+        let (col, row) = q.pixel();
+        let idx = row as usize * width + col as usize;
+        if let (Some(c), Some(rgb)) = (cloud.as_mut(), rgb) {
+            let px = &rgb[idx * 3..idx * 3 + 3];
+            c.points.push(ColoredPoint {
+                x: p.x,
+                y: p.y,
+                z: p.z,
+                u: q.u,
+                v: q.v,
+                depth: q.depth,
+                intensity: p.intensity,
+                r: px[0],
+                g: px[1],
+                b: px[2],
+                camera: c.camera,
+                ring: p.ring,
+                reserved: [0; 2],
+            });
+        }
+        let old = depth[idx];
+        if old != 0.0 && q.depth >= old {
+            stats.occluded += 1;
+            continue;
+        }
+        if old == 0.0 {
+            stats.new_pixels += 1;
+            if let Some(list) = track.as_mut() {
+                list.push(idx as u32);
+            }
+        } else {
+            stats.replaced += 1;
+        }
+        depth[idx] = q.depth;
+        if let Some(l) = intensity.as_deref_mut() {
+            l[idx] = p.intensity;
+        }
+        if let Some(l) = ring.as_deref_mut() {
+            l[idx] = p.ring;
+        }
+        if let Some(l) = time.as_deref_mut() {
+            l[idx] = time_offset_us(p.time_ns, frame_time_ns);
+        }
+    }
+    Ok(stats)
+}
+
+/// `point − frame` in whole microseconds, saturated to i32.
+#[inline]
+pub fn time_offset_us(point_ns: MonoNs, frame_ns: MonoNs) -> i32 {
+    let d = (point_ns as i128 - frame_ns as i128) / 1000;
+    d.clamp(i32::MIN as i128, i32::MAX as i128) as i32
+}
+
+fn check_layers(model: &CameraModel, layers: &CameraLayersMut<'_>) -> Result<(), FuseError> {
+    if model.width() != layers.width || model.height() != layers.height {
+        return Err(FuseError::SizeMismatch {
+            model_w: model.width(),
+            model_h: model.height(),
+            layers_w: layers.width,
+            layers_h: layers.height,
+        });
+    }
+    let px = layers.width as usize * layers.height as usize;
+    let check = |kind: LayerKind, got: Option<usize>| match got {
+        Some(got) if got != px * kind.channels() as usize => Err(FuseError::LayerLength {
+            kind,
+            expected: px * kind.channels() as usize,
+            got,
+        }),
+        _ => Ok(()),
+    };
+    check(LayerKind::Rgb, layers.rgb.as_ref().map(|s| s.len()))?;
+    check(LayerKind::Depth, layers.depth.as_ref().map(|s| s.len()))?;
+    check(
+        LayerKind::Intensity,
+        layers.intensity.as_ref().map(|s| s.len()),
+    )?;
+    check(LayerKind::Ring, layers.ring.as_ref().map(|s| s.len()))?;
+    check(
+        LayerKind::TimeOffset,
+        layers.time_offset_us.as_ref().map(|s| s.len()),
+    )?;
+    Ok(())
+}
