@@ -49,6 +49,10 @@ pub struct ClockConfig {
     pub settle_ns: u64,
     /// Window span below which drift is not fitted (slope zero), ns.
     pub min_slope_span_ns: u64,
+    /// A packet arriving this much earlier than predicted is held back
+    /// from the estimator until no step is confirmed, ns (raised to 4× the
+    /// uncertainty).
+    pub hold_ns: u64,
     /// A packet arriving this much earlier than predicted cannot be
     /// latency: it counts towards a jump, ns (raised to 8× the uncertainty).
     pub early_step_ns: u64,
@@ -82,6 +86,7 @@ impl Default for ClockConfig {
             bucket_ns: 20_000_000,
             settle_ns: 2_000_000_000,
             min_slope_span_ns: 500_000_000,
+            hold_ns: 30_000,
             early_step_ns: 300_000,
             late_step_ns: 200_000_000,
             shift_ns: 300_000,
@@ -228,7 +233,12 @@ impl ClockMapper {
                     Verdict::Feed => self.feed(t, d),
                     Verdict::Withhold => {}
                     verdict @ (Verdict::Jump | Verdict::Shift) => {
-                        reset = Some(self.reset(verdict, t));
+                        reset = Some(self.reset(verdict, t, &thresholds));
+                    }
+                }
+                if reset.is_none() {
+                    for held in self.detector.release(t, thresholds.confirm_ns) {
+                        self.feed(held.t, held.d);
                     }
                 }
             }
@@ -282,7 +292,8 @@ impl ClockMapper {
     pub fn uncertainty_ns(&self, device_ns: i64) -> u64 {
         let thresholds = self.thresholds(device_ns);
         let suspicion = self.detector.suspicion_ns(&thresholds);
-        let total = self.base_uncertainty(device_ns) + suspicion;
+        let slewing = self.slew.map_or(0.0, |s| s.at(device_ns));
+        let total = self.base_uncertainty(device_ns) + slewing + suspicion;
         if total.is_finite() {
             total.ceil() as u64
         } else {
@@ -358,8 +369,8 @@ impl ClockMapper {
         self.fit = Some(new_fit);
     }
 
-    fn reset(&mut self, verdict: Verdict, t: i64) -> ResetEvent {
-        let seed = self.detector.take_seed(verdict);
+    fn reset(&mut self, verdict: Verdict, t: i64, thresholds: &Thresholds) -> ResetEvent {
+        let seed = self.detector.take_seed(verdict, thresholds);
         let mut errors: Vec<f64> = seed.iter().map(|h| h.e).collect();
         errors.sort_by(f64::total_cmp);
         let step_ns = errors.get(errors.len() / 2).copied().unwrap_or(0.0) as i64;
@@ -393,8 +404,10 @@ impl ClockMapper {
 
     fn thresholds(&self, t: i64) -> Thresholds {
         let c = &self.config;
-        let scaled = 8.0 * self.base_uncertainty(t);
+        let base = self.base_uncertainty(t);
+        let scaled = 8.0 * base;
         Thresholds {
+            hold_ns: (c.hold_ns as f64).max(4.0 * base),
             early_ns: (c.early_step_ns as f64).max(scaled),
             late_ns: (c.late_step_ns as f64).max(scaled),
             shift_ns: (c.shift_ns as f64).max(scaled),
@@ -426,8 +439,7 @@ impl ClockMapper {
         let holdover = self.newest_t.map_or(0.0, |newest| {
             c.holdover_ppm * 1e-6 * t.saturating_sub(newest).max(0) as f64
         });
-        let slewing = self.slew.map_or(0.0, |s| s.at(t));
-        c.resolution_ns as f64 + envelope * lever + drift + holdover + slewing
+        c.resolution_ns as f64 + envelope * lever + drift + holdover
     }
 }
 

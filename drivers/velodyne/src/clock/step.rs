@@ -11,6 +11,12 @@
 //!   stretch longer than any burst. Bursts end, and a packet that crossed
 //!   quickly brings `e` back to zero; after the device clock stepped back,
 //!   none does.
+//!
+//! Packets a little earlier than predicted (more than the hold threshold,
+//! less than a jump) are held back for `confirm_ns`: they would drag the
+//! line down if a small forward step is starting, and if none is confirmed
+//! they are released into the estimator late, which still lets it follow a
+//! change of drift.
 
 use std::collections::VecDeque;
 
@@ -27,7 +33,7 @@ pub(crate) struct Held {
 pub(crate) enum Verdict {
     /// Feed the packet to the estimator.
     Feed,
-    /// Keep the packet out of the estimator (it cannot be latency).
+    /// Keep the packet out of the estimator for now.
     Withhold,
     /// A jump is confirmed: reset with the held packets.
     Jump,
@@ -38,6 +44,7 @@ pub(crate) enum Verdict {
 /// Thresholds for one packet, already scaled by the current uncertainty.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Thresholds {
+    pub hold_ns: f64,
     pub early_ns: f64,
     pub late_ns: f64,
     pub shift_ns: f64,
@@ -57,6 +64,8 @@ pub(crate) struct StepDetector {
     jump_run: Vec<Held>,
     /// Consecutive packets with `e` above the shift threshold.
     shift_run: Vec<Held>,
+    /// Slightly early packets waiting to be released into the estimator.
+    pending: VecDeque<Held>,
 }
 
 impl StepDetector {
@@ -64,6 +73,7 @@ impl StepDetector {
         self.jumps.clear();
         self.jump_run.clear();
         self.shift_run.clear();
+        self.pending.clear();
     }
 
     /// Classifies one packet.
@@ -102,16 +112,62 @@ impl StepDetector {
 
         if impossible {
             Verdict::Withhold
+        } else if held.e < -th.hold_ns {
+            if self.pending.len() >= MAX_HELD {
+                self.pending.pop_front();
+            }
+            self.pending.push_back(held);
+            Verdict::Withhold
         } else {
             Verdict::Feed
         }
     }
 
-    /// The packets to seed the estimator with after `verdict`.
-    pub fn take_seed(&mut self, verdict: Verdict) -> Vec<Held> {
+    /// Held packets older than the confirm time at device time `now`: no
+    /// step was confirmed while they waited, so they are ordinary samples.
+    pub fn release(&mut self, now: i64, confirm_ns: i64) -> Vec<Held> {
+        let mut released = Vec::new();
+        while self
+            .pending
+            .front()
+            .is_some_and(|h| now.saturating_sub(h.t) > confirm_ns)
+        {
+            released.extend(self.pending.pop_front());
+        }
+        released
+    }
+
+    /// The packets to seed the estimator with after `verdict`: only those
+    /// that clearly lie on the far side of the step, so packets sent before
+    /// it but received after (reordering) do not pollute the new epoch.
+    pub fn take_seed(&mut self, verdict: Verdict, th: &Thresholds) -> Vec<Held> {
         let seed = match verdict {
-            Verdict::Shift => std::mem::take(&mut self.shift_run),
-            _ => std::mem::take(&mut self.jump_run),
+            Verdict::Shift => {
+                let run = std::mem::take(&mut self.shift_run);
+                // The later half lies after the step; its least error is the step.
+                let step = run[run.len() / 2..]
+                    .iter()
+                    .map(|h| h.e)
+                    .fold(f64::INFINITY, f64::min);
+                run.into_iter()
+                    .filter(|h| h.e >= step - th.hold_ns)
+                    .collect()
+            }
+            _ => {
+                let run = std::mem::take(&mut self.jump_run);
+                // Impossible on the same side as the confirming packet: a
+                // straggler sent before the step looks ordinary and stays out.
+                let late = run.last().is_some_and(|h| h.e > 0.0);
+                run.into_iter()
+                    .filter(|h| {
+                        if late {
+                            h.e > th.late_ns
+                        } else {
+                            h.e < -th.early_ns
+                        }
+                    })
+                    .collect()
+            }
         };
         self.clear();
         seed
