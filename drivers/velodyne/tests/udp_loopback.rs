@@ -252,8 +252,9 @@ fn receive_buffer_is_granted_and_reported() {
         .trim()
         .parse()
         .unwrap();
-    // Linux doubles what it grants; without CAP_NET_ADMIN, up to rmem_max.
-    let floor = requested.min(2 * rmem_max);
+    // Linux grants twice the request; without CAP_NET_ADMIN, at most
+    // twice rmem_max.
+    let floor = 2 * requested.min(rmem_max);
     assert!(rx.recv_buffer() >= floor, "{} < {floor}", rx.recv_buffer());
     println!("requested {requested}, granted {}", rx.recv_buffer());
 }

@@ -33,6 +33,14 @@ fn read_clock(clock: libc::clockid_t) -> i64 {
     // CLOCK_MONOTONIC and CLOCK_REALTIME always exist on Linux, and the
     // only other failure is a bad pointer, which `&mut ts` is not.
     debug_assert_eq!(rc, 0, "clock_gettime({clock}) failed");
+    timespec_ns(&ts)
+}
+
+/// A timespec as nanoseconds, saturating.
+// time_t and c_long are 32 bits on some targets, so the casts are not
+// always no-ops.
+#[allow(clippy::unnecessary_cast)]
+pub(crate) fn timespec_ns(ts: &libc::timespec) -> i64 {
     (ts.tv_sec as i64)
         .saturating_mul(1_000_000_000)
         .saturating_add(ts.tv_nsec as i64)

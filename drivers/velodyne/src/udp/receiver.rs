@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use socket2::{Domain, Protocol, Socket, Type};
 
-use super::host_clock::{monotonic_ns, RealtimeOffset};
+use super::host_clock::{monotonic_ns, timespec_ns, RealtimeOffset};
 use super::UdpError;
 use crate::point::MonoNs;
 
@@ -147,9 +147,11 @@ impl ReceiverBuilder {
             .set_recv_buffer_size(self.recv_buffer)
             .map_err(step("set SO_RCVBUF"))?;
         let mut granted = socket.recv_buffer_size().map_err(step("read SO_RCVBUF"))?;
-        if granted < self.recv_buffer {
-            // Capped by net.core.rmem_max; privileged processes may exceed
-            // it. Failure (EPERM) just leaves the capped size.
+        // Linux grants twice the request (the other half pays for its
+        // bookkeeping), capped at twice net.core.rmem_max. Privileged
+        // processes may exceed the cap; failure (EPERM) just leaves the
+        // capped size.
+        if granted < self.recv_buffer.saturating_mul(2) {
             let _ = set_int_option(&socket, libc::SO_RCVBUFFORCE, clamp_int(self.recv_buffer));
             granted = socket.recv_buffer_size().map_err(step("read SO_RCVBUF"))?;
         }
@@ -489,11 +491,7 @@ impl Receiver {
                     if kind == libc::SCM_TIMESTAMPNS && len >= header + size_of::<libc::timespec>()
                     {
                         let ts: libc::timespec = std::ptr::read_unaligned(data.cast());
-                        kernel_realtime = Some(
-                            (ts.tv_sec as i64)
-                                .saturating_mul(1_000_000_000)
-                                .saturating_add(ts.tv_nsec as i64),
-                        );
+                        kernel_realtime = Some(timespec_ns(&ts));
                     } else if kind == libc::SO_RXQ_OVFL && len >= header + size_of::<u32>() {
                         let drops: u32 = std::ptr::read_unaligned(data.cast());
                         self.stats.kernel_drops = self.stats.kernel_drops.max(u64::from(drops));
