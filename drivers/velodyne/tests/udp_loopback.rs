@@ -118,6 +118,8 @@ fn foreign_senders_are_dropped_and_counted() {
     let mut rx = Receiver::builder()
         .bind(SocketAddr::new(LOCALHOST, 0))
         .source_filter(Some(LOCALHOST))
+        // One per call, so the last call meets six strangers before "end".
+        .batch(1)
         .read_timeout(Some(Duration::from_millis(100)))
         .build()
         .unwrap();
@@ -128,13 +130,21 @@ fn foreign_senders_are_dropped_and_counted() {
         sensor.send_to(&[i], rx.local_addr()).unwrap();
         stranger.send_to(&[100 + i], rx.local_addr()).unwrap();
     }
+    // A batch of strangers only is not handed out as an empty batch:
+    // empty means nothing is queued.
+    for i in 0..5u8 {
+        stranger.send_to(&[200 + i], rx.local_addr()).unwrap();
+    }
     sensor.send_to(b"end", rx.local_addr()).unwrap();
-    let got = collect(&mut rx, 11, Duration::from_secs(5));
+    let mut got = collect(&mut rx, 10, Duration::from_secs(5));
+    let last = rx.recv_batch().unwrap();
+    assert_eq!(last.len(), 1, "six strangers are skipped within one call");
+    got.push(last.get(0).unwrap().to_owned());
     let payloads: Vec<Vec<u8>> = got.iter().map(|r| r.payload.clone()).collect();
     let mut want: Vec<Vec<u8>> = (0..10u8).map(|i| vec![i]).collect();
     want.push(b"end".to_vec());
     assert_eq!(payloads, want);
-    assert_eq!(rx.stats().foreign, 10);
+    assert_eq!(rx.stats().foreign, 15);
     assert_eq!(rx.stats().received, 11);
 }
 

@@ -209,7 +209,8 @@ struct Control([u8; CONTROL_LEN]);
 /// Counters since the receiver was built.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ReceiverStats {
-    /// `recvmmsg` calls that returned at least one datagram.
+    /// `recvmmsg` calls that returned at least one datagram (accepted or
+    /// not).
     pub batches: u64,
     /// Datagrams handed out.
     pub received: u64,
@@ -390,20 +391,25 @@ impl Receiver {
     ///
     /// Blocking mode waits for the first datagram (up to the read timeout)
     /// and then takes whatever else is already queued without waiting.
-    /// Returns an empty batch on timeout, or in nonblocking mode when
-    /// nothing is queued. `EINTR` is retried.
+    /// `EINTR` is retried, and a batch in which every datagram was dropped
+    /// (foreign, oversize) is followed by another receive, so an empty
+    /// batch always means the queue is empty: the timeout passed, or in
+    /// nonblocking mode `EAGAIN` (the cue to clear `AsyncFd` readiness).
     pub fn recv_batch(&mut self) -> Result<Batch<'_>, UdpError> {
         self.meta.clear();
-        let n = self.receive()?;
-        let fallback_ns = monotonic_ns();
-        if fallback_ns.saturating_sub(self.offset.sampled_at) >= OFFSET_REFRESH_NS {
-            self.offset = RealtimeOffset::sample();
-        }
-        if n > 0 {
+        while self.meta.is_empty() {
+            let n = self.receive()?;
+            if n == 0 {
+                break;
+            }
+            let fallback_ns = monotonic_ns();
+            if fallback_ns.saturating_sub(self.offset.sampled_at) >= OFFSET_REFRESH_NS {
+                self.offset = RealtimeOffset::sample();
+            }
             self.stats.batches += 1;
-        }
-        for i in 0..n {
-            self.collect(i, fallback_ns);
+            for i in 0..n {
+                self.collect(i, fallback_ns);
+            }
         }
         Ok(Batch {
             buffers: &self.buffers,
