@@ -81,10 +81,66 @@ pub fn mjpeg_dimensions(jpeg: &[u8]) -> Result<(u32, u32), DecodeError> {
     Ok((w as u32, h as u32))
 }
 
+/// Whether a JPEG lacks Huffman tables and the `AVI1` marker that tells the decoder to use
+/// the standard ones: some webcams send such frames.
+fn lacks_huffman_tables(jpeg: &[u8]) -> bool {
+    let mut i = 2;
+    while i + 4 <= jpeg.len() {
+        if jpeg[i] != 0xFF {
+            return false; // malformed: let the decoder report it
+        }
+        let marker = jpeg[i + 1];
+        if marker == 0xFF {
+            i += 1; // fill byte
+            continue;
+        }
+        let len = usize::from(u16::from_be_bytes([jpeg[i + 2], jpeg[i + 3]]));
+        match marker {
+            0xC4 => return false,
+            0xE0 if jpeg.get(i + 4..i + 9) == Some(b"AVI1\0") => return false,
+            0xDA => return true,
+            _ => {}
+        }
+        i += 2 + len;
+    }
+    false
+}
+
+/// An APP0 `AVI1` segment: makes zune-jpeg fill in the standard (Annex K) Huffman tables.
+const AVI1_APP0: [u8; 16] = [
+    0xFF, 0xE0, 0x00, 0x0E, b'A', b'V', b'I', b'1', 0, 0, 0, 0, 0, 0, 0, 0,
+];
+
+thread_local! {
+    /// Reused input buffer for the rare frames that need the AVI1 marker inserted.
+    static PATCHED: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// Decode a (M)JPEG into `out`, which must be exactly width × height × 3 bytes (RGB,
 /// interleaved, row-major). Returns (width, height). JPEGs without Huffman tables (the
-/// usual webcam MJPEG) are decoded with the standard tables.
+/// usual webcam MJPEG) are decoded with the standard tables. A JPEG without its end marker
+/// (a short transfer) is an error, although the decoder itself would fill the missing rows.
 pub fn decode_mjpeg_into(jpeg: &[u8], out: &mut [u8]) -> Result<(u32, u32), DecodeError> {
+    if !mjpeg_looks_complete(jpeg) {
+        return Err(DecodeError::Jpeg(format!(
+            "{} bytes without JPEG start/end markers (truncated?)",
+            jpeg.len()
+        )));
+    }
+    if lacks_huffman_tables(jpeg) {
+        return PATCHED.with(|cell| {
+            let mut buf = cell.borrow_mut();
+            buf.clear();
+            buf.extend_from_slice(&jpeg[..2]);
+            buf.extend_from_slice(&AVI1_APP0);
+            buf.extend_from_slice(&jpeg[2..]);
+            decode_complete_jpeg(&buf, out)
+        });
+    }
+    decode_complete_jpeg(jpeg, out)
+}
+
+fn decode_complete_jpeg(jpeg: &[u8], out: &mut [u8]) -> Result<(u32, u32), DecodeError> {
     let mut dec = JpegDecoder::new_with_options(jpeg, jpeg_options());
     dec.decode_headers()
         .map_err(|e| DecodeError::Jpeg(format!("{e:?}")))?;
@@ -186,15 +242,21 @@ pub fn decode_frame_into(
 }
 
 /// Cheap completeness check of an MJPEG buffer without decoding it: it must start with
-/// SOI and end (ignoring zero padding some drivers leave) with EOI. A short USB transfer
+/// SOI and have EOI near its end. A short USB transfer
 /// fails this; a decode would find it much later and only for the chosen frame.
 pub fn mjpeg_looks_complete(bytes: &[u8]) -> bool {
     if bytes.len() < 4 || bytes[0] != 0xFF || bytes[1] != 0xD8 {
         return false;
     }
-    let end = bytes.iter().rposition(|&b| b != 0).map_or(0, |i| i + 1);
-    end >= 4 && bytes[end - 2] == 0xFF && bytes[end - 1] == 0xD9
+    // FF D9 cannot occur inside entropy-coded data (a data FF is stuffed as FF 00), so an
+    // EOI near the end, before any padding or trailer the camera appends, marks a
+    // complete image.
+    let tail = &bytes[bytes.len().saturating_sub(TRAILER_WINDOW).max(2)..];
+    tail.windows(2).any(|w| w == [0xFF, 0xD9])
 }
+
+/// How far from the end of a buffer the EOI marker is looked for.
+const TRAILER_WINDOW: usize = 512;
 
 #[cfg(test)]
 mod tests {

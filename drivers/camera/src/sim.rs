@@ -218,6 +218,14 @@ impl Device for SimDevice {
                 if code == libc::ENODEV {
                     self.gone = true;
                 }
+                if code == libc::EAGAIN {
+                    // Items queued behind a scripted EAGAIN model frames that arrive after
+                    // it: each such arrival is a fresh readiness edge, as on a real device.
+                    let s = lock(&self.shared);
+                    if let (Some(bell), false) = (&s.bell, s.queue.is_empty()) {
+                        let _ = bell.send(&[1]);
+                    }
+                }
                 Err(errno(code, &self.path))
             }
             Some(SimItem::Frame {
