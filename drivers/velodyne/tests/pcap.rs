@@ -569,8 +569,15 @@ fn pcapng_errors() {
     let mut bom = good.clone();
     bom[8..12].copy_from_slice(&[1, 2, 3, 4]);
     assert!(matches!(
-        PcapReader::new(&bom).map(|mut r| r.next()),
-        Ok(Some(Err(PcapError::BadSectionHeader { offset: 0, .. })))
+        PcapReader::new(&bom),
+        Err(PcapError::BadSectionHeader { offset: 0, .. })
+    ));
+    assert!(matches!(
+        PcapReader::new(&good[..10]),
+        Err(PcapError::Truncated {
+            what: "pcapng section header",
+            ..
+        })
     ));
 
     let cut = &good[..good.len() - 3];

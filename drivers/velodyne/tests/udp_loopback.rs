@@ -360,6 +360,10 @@ fn replay_hdl32e_unpaced_with_position_packets() {
         (stats.data_sent, stats.position_sent, stats.skipped),
         (876, 100, 0)
     );
+    println!(
+        "976 datagrams unpaced over loopback in {} us",
+        stats.elapsed_ns / 1000
+    );
     // Without a position target they are skipped, not sent to the data port.
     let stats = replay_and_check(&d, Rate::Unpaced, 1, false);
     assert_eq!(

@@ -132,12 +132,16 @@ enum State {
 #[derive(Debug)]
 pub(crate) struct Container {
     state: State,
+    /// The classic file header or the first pcapng section header has
+    /// been read.
+    header_read: bool,
 }
 
 impl Container {
     pub(crate) fn new() -> Self {
         Container {
             state: State::Start,
+            header_read: false,
         }
     }
 
@@ -154,10 +158,11 @@ impl Container {
         }
     }
 
-    /// Whether the file header has been read, so that the input may end
-    /// cleanly at the next record boundary.
+    /// Whether the file header (classic) or first section header (pcapng)
+    /// has been read, so that the input may end cleanly at the next record
+    /// boundary.
     pub(crate) fn started(&self) -> bool {
-        !matches!(self.state, State::Start)
+        self.header_read
     }
 
     /// Parses the structure at the start of `input`, which begins at byte
@@ -208,6 +213,7 @@ impl Container {
                 frac_to_ns,
                 link,
             });
+            self.header_read = true;
             return Ok(Step::Skip {
                 consumed: CLASSIC_HEADER_LEN,
             });
@@ -307,6 +313,7 @@ impl Container {
                         detail: format!("unsupported major version {major}"),
                     });
                 }
+                self.header_read = true;
                 Ok(skip)
             }
             NG_IDB => {
