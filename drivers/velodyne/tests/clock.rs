@@ -46,6 +46,8 @@ enum DeviceEvent {
     Step(f64),
     /// The device restarts counting at a random point of the hour.
     Reboot,
+    /// The crystal's rate error becomes this many ppm (PPS lost, warm-up).
+    Drift(f64),
 }
 
 #[derive(Clone, Debug)]
@@ -84,6 +86,8 @@ struct Packet {
     toh_us: u32,
     /// Device ns between the stamp's truncated µs and the true reading.
     device_fraction_ns: f64,
+    /// Device clock rate (device ns per host ns) when it was stamped.
+    rate: f64,
     arrival_ns: u64,
     /// Host seconds since the start.
     since_start_s: f64,
@@ -92,7 +96,7 @@ struct Packet {
 fn simulate(s: &Scenario) -> Vec<Packet> {
     let mut rng = SplitMix(s.seed);
     let host_start = 7_000_000_000_000.0; // the host has been up about two hours
-    let rate = 1.0 + s.drift_ppm * 1e-6;
+    let mut rate = 1.0 + s.drift_ppm * 1e-6;
     let (mut anchor_host, mut anchor_device) = (host_start, s.start_device_ns);
     let mut events = s.events.clone();
     events.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -109,6 +113,10 @@ fn simulate(s: &Scenario) -> Vec<Packet> {
             anchor_device = match events[next_event].1 {
                 DeviceEvent::Step(delta) => device_now + delta,
                 DeviceEvent::Reboot => rng.uniform(0.0, HOUR_NS as f64),
+                DeviceEvent::Drift(ppm) => {
+                    rate = 1.0 + ppm * 1e-6;
+                    device_now
+                }
             };
             anchor_host = host_ns;
             next_event += 1;
@@ -131,6 +139,7 @@ fn simulate(s: &Scenario) -> Vec<Packet> {
             host_ns,
             toh_us,
             device_fraction_ns: device_ns.rem_euclid(1000.0),
+            rate,
             arrival_ns: (host_ns + latency) as u64,
             since_start_s,
         });
@@ -156,7 +165,6 @@ fn run(s: &Scenario) -> (Report, ClockMapper) {
     let packets = simulate(s);
     let mut mapper = ClockMapper::new(ClockConfig::default());
     let mut report = Report::default();
-    let rate = 1.0 + s.drift_ppm * 1e-6;
     // Latest device time mapped in this epoch and the largest host time returned.
     let mut epoch = 0;
     let mut newest_device = i64::MIN;
@@ -198,6 +206,7 @@ fn run(s: &Scenario) -> (Report, ClockMapper) {
         }
         // The stamp is the truncated µs: the truth for the stamp is the host
         // time at which the device clock read exactly that µs.
+        let rate = p.rate;
         let truth = p.host_ns - p.device_fraction_ns / rate;
         let error = (m.mono_ns as f64 - truth).abs();
         let firing_truth = truth + LAST_FIRING_NS as f64 / rate;
@@ -342,6 +351,19 @@ fn small_step_back_is_a_shift() {
     let (report, _) = run(&s);
     assert_steady(&report, s.name);
     assert_eq!(report.resets, vec![ResetReason::Shift]);
+}
+
+#[test]
+fn drift_change_is_followed_without_reset() {
+    let mut s = Scenario::new("drift 0 -> +60 ppm, bursts", 12, 0.0);
+    s.duration_s = 25.0;
+    s.burst_every_s = Some(3.0);
+    s.events.push((8.0, DeviceEvent::Drift(60.0)));
+    let (report, mapper) = run(&s);
+    assert_steady(&report, s.name);
+    assert!(report.resets.is_empty(), "a drift change caused a reset");
+    let drift = mapper.device_drift_ppm().expect("drift fitted");
+    assert!((drift - 60.0).abs() < 2.0, "fitted drift {drift} ppm");
 }
 
 #[test]
