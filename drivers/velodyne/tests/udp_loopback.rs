@@ -92,6 +92,22 @@ fn arrivals_are_monotonic_kernel_stamps_in_order() {
 }
 
 #[test]
+fn ipv6_loopback() {
+    let any6: SocketAddr = "[::1]:0".parse().unwrap();
+    let mut rx = Receiver::builder()
+        .bind(any6)
+        .read_timeout(Some(Duration::from_millis(100)))
+        .build()
+        .unwrap();
+    let tx = UdpSocket::bind(any6).unwrap();
+    tx.send_to(b"six", rx.local_addr()).unwrap();
+    let got = collect(&mut rx, 1, Duration::from_secs(5));
+    assert_eq!(got[0].payload, b"six");
+    assert_eq!(got[0].src, tx.local_addr().unwrap());
+    assert!(got[0].kernel_timestamp);
+}
+
+#[test]
 fn one_call_returns_a_batch() {
     let mut rx = Receiver::builder()
         .bind(SocketAddr::new(LOCALHOST, 0))
