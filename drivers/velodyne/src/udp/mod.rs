@@ -5,16 +5,17 @@
 //! a plain file descriptor: block on it in a thread, or register it with
 //! tokio's `AsyncFd` in nonblocking mode.
 
+mod batch;
+mod builder;
 mod host_clock;
 mod receiver;
 
 use std::net::SocketAddr;
 
+pub use batch::{Batch, OwnedReceived, Received};
+pub use builder::{ReceiverBuilder, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM, DEFAULT_RECV_BUFFER};
 pub use host_clock::{monotonic_ns, realtime_ns, RealtimeOffset};
-pub use receiver::{
-    Batch, OwnedReceived, Received, Receiver, ReceiverBuilder, ReceiverStats, DEFAULT_BATCH,
-    DEFAULT_MAX_DATAGRAM, DEFAULT_RECV_BUFFER,
-};
+pub use receiver::{Receiver, ReceiverStats};
 
 /// The port data packets (1206 bytes) are sent to.
 pub const DATA_PORT: u16 = 2368;

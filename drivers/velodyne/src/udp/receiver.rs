@@ -5,201 +5,19 @@ use std::io;
 use std::mem::{size_of, MaybeUninit};
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, SocketAddrV4, SocketAddrV6};
 use std::os::fd::{AsFd, AsRawFd, BorrowedFd, RawFd};
-use std::time::Duration;
 
-use socket2::{Domain, Protocol, Socket, Type};
+use socket2::Socket;
 
+use super::batch::{Batch, Meta};
 use super::host_clock::{monotonic_ns, timespec_ns, RealtimeOffset};
-use super::UdpError;
+use super::{ReceiverBuilder, UdpError};
 use crate::point::MonoNs;
 
-/// Default receive buffer asked of the kernel: about 6,900 data packets,
-/// over half a second of a VLP-16 in dual-return mode.
-pub const DEFAULT_RECV_BUFFER: usize = 8 << 20;
-/// Default datagrams per `recvmmsg` call.
-pub const DEFAULT_BATCH: usize = 32;
-/// Default slot size: the largest payload accepted. Velodyne packets are
-/// 1206 and 512 bytes; anything bigger is not from the sensor.
-pub const DEFAULT_MAX_DATAGRAM: usize = 2048;
 /// How often the realtime−monotonic offset is re-measured.
 const OFFSET_REFRESH_NS: u64 = 1_000_000_000;
 /// Room for an `SCM_TIMESTAMPNS` and an `SO_RXQ_OVFL` message, with slack
 /// for anything else the kernel adds.
 const CONTROL_LEN: usize = 128;
-
-/// Builds a [`Receiver`]; every option has a default except the address.
-#[derive(Clone, Debug)]
-pub struct ReceiverBuilder {
-    bind: Option<SocketAddr>,
-    recv_buffer: usize,
-    batch: usize,
-    max_datagram: usize,
-    source_filter: Option<IpAddr>,
-    nonblocking: bool,
-    read_timeout: Option<Duration>,
-    reuse_address: bool,
-}
-
-impl Default for ReceiverBuilder {
-    fn default() -> Self {
-        ReceiverBuilder {
-            bind: None,
-            recv_buffer: DEFAULT_RECV_BUFFER,
-            batch: DEFAULT_BATCH,
-            max_datagram: DEFAULT_MAX_DATAGRAM,
-            source_filter: None,
-            nonblocking: false,
-            read_timeout: None,
-            reuse_address: false,
-        }
-    }
-}
-
-impl ReceiverBuilder {
-    /// The local address to bind, e.g. `0.0.0.0:2368` (the sensor sends to
-    /// broadcast by default) or `127.0.0.1:0` in tests.
-    pub fn bind(mut self, addr: SocketAddr) -> Self {
-        self.bind = Some(addr);
-        self
-    }
-
-    /// `SO_RCVBUF` to ask for, bytes (default 8 MiB). If `rmem_max` caps
-    /// it and the process has `CAP_NET_ADMIN`, `SO_RCVBUFFORCE` is tried;
-    /// [`Receiver::recv_buffer`] reports what the kernel granted.
-    pub fn recv_buffer(mut self, bytes: usize) -> Self {
-        self.recv_buffer = bytes;
-        self
-    }
-
-    /// Datagrams fetched per `recvmmsg` call (default 32, 1..=1024).
-    pub fn batch(mut self, n: usize) -> Self {
-        self.batch = n;
-        self
-    }
-
-    /// Largest payload kept (default 2048 bytes, 1..=65535); longer
-    /// datagrams are counted as truncated and dropped.
-    pub fn max_datagram(mut self, bytes: usize) -> Self {
-        self.max_datagram = bytes;
-        self
-    }
-
-    /// Accept datagrams only from this address; others are dropped and
-    /// counted as `foreign`.
-    pub fn source_filter(mut self, source: Option<IpAddr>) -> Self {
-        self.source_filter = source;
-        self
-    }
-
-    /// Nonblocking mode: [`Receiver::recv_batch`] returns an empty batch
-    /// when nothing is queued (for use under `AsyncFd` / epoll).
-    pub fn nonblocking(mut self, nonblocking: bool) -> Self {
-        self.nonblocking = nonblocking;
-        self
-    }
-
-    /// In blocking mode, give up waiting after this long and return an
-    /// empty batch (`None`, the default, waits forever).
-    pub fn read_timeout(mut self, timeout: Option<Duration>) -> Self {
-        self.read_timeout = timeout;
-        self
-    }
-
-    /// `SO_REUSEADDR`, to share the port with another listener such as a
-    /// capture tool (default off).
-    pub fn reuse_address(mut self, reuse: bool) -> Self {
-        self.reuse_address = reuse;
-        self
-    }
-
-    /// Creates, configures and binds the socket.
-    pub fn build(self) -> Result<Receiver, UdpError> {
-        let Some(addr) = self.bind else {
-            return Err(UdpError::Config {
-                addr: None,
-                detail: "no bind address given".into(),
-            });
-        };
-        let config_err = |detail: String| UdpError::Config {
-            addr: Some(addr),
-            detail,
-        };
-        if !(1..=1024).contains(&self.batch) {
-            return Err(config_err(format!("batch {} not in 1..=1024", self.batch)));
-        }
-        if !(1..=65_535).contains(&self.max_datagram) {
-            return Err(config_err(format!(
-                "max datagram {} not in 1..=65535",
-                self.max_datagram
-            )));
-        }
-        let step =
-            |step: &'static str| move |source: io::Error| UdpError::Setup { addr, step, source };
-
-        let socket = Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP))
-            .map_err(step("create socket"))?;
-        if self.reuse_address {
-            socket
-                .set_reuse_address(true)
-                .map_err(step("set SO_REUSEADDR"))?;
-        }
-        socket
-            .set_recv_buffer_size(self.recv_buffer)
-            .map_err(step("set SO_RCVBUF"))?;
-        let mut granted = socket.recv_buffer_size().map_err(step("read SO_RCVBUF"))?;
-        // Linux grants twice the request (the other half pays for its
-        // bookkeeping), capped at twice net.core.rmem_max. Privileged
-        // processes may exceed the cap; failure (EPERM) just leaves the
-        // capped size.
-        if granted < self.recv_buffer.saturating_mul(2) {
-            let _ = set_int_option(&socket, libc::SO_RCVBUFFORCE, clamp_int(self.recv_buffer));
-            granted = socket.recv_buffer_size().map_err(step("read SO_RCVBUF"))?;
-        }
-        set_int_option(&socket, libc::SO_TIMESTAMPNS, 1).map_err(step("enable SO_TIMESTAMPNS"))?;
-        set_int_option(&socket, libc::SO_RXQ_OVFL, 1).map_err(step("enable SO_RXQ_OVFL"))?;
-        socket
-            .set_nonblocking(self.nonblocking)
-            .map_err(step("set O_NONBLOCK"))?;
-        if !self.nonblocking {
-            socket
-                .set_read_timeout(self.read_timeout)
-                .map_err(step("set SO_RCVTIMEO"))?;
-        }
-        socket.bind(&addr.into()).map_err(step("bind"))?;
-        let local_addr = socket
-            .local_addr()
-            .map_err(step("read local address"))?
-            .as_socket()
-            .unwrap_or(addr);
-
-        let n = self.batch;
-        Ok(Receiver {
-            socket,
-            local_addr,
-            granted_recv_buffer: granted,
-            nonblocking: self.nonblocking,
-            source_filter: self.source_filter,
-            slot: self.max_datagram,
-            buffers: vec![0; n * self.max_datagram],
-            // SAFETY: all-zero bytes are a valid sockaddr_storage (family
-            // AF_UNSPEC), msghdr (null pointers, zero lengths) and mmsghdr.
-            addrs: vec![unsafe { MaybeUninit::zeroed().assume_init() }; n],
-            controls: vec![Control([0; CONTROL_LEN]); n],
-            iovecs: vec![
-                libc::iovec {
-                    iov_base: std::ptr::null_mut(),
-                    iov_len: 0,
-                };
-                n
-            ],
-            // SAFETY: as above.
-            headers: vec![unsafe { MaybeUninit::zeroed().assume_init() }; n],
-            meta: Vec::with_capacity(n),
-            offset: RealtimeOffset::sample(),
-            stats: ReceiverStats::default(),
-        })
-    }
-}
 
 /// Control-message buffer, aligned for `cmsghdr`.
 #[derive(Clone, Copy)]
@@ -226,95 +44,6 @@ pub struct ReceiverStats {
     pub kernel_timestamps: u64,
     /// Datagrams stamped with `clock_gettime` after `recvmmsg` returned.
     pub fallback_timestamps: u64,
-}
-
-/// Per-datagram bookkeeping of the last batch.
-#[derive(Clone, Copy, Debug)]
-struct Meta {
-    slot: usize,
-    len: usize,
-    src: SocketAddr,
-    arrival_ns: MonoNs,
-    kernel_timestamp: bool,
-}
-
-/// One received datagram, borrowing the receiver's buffer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Received<'a> {
-    /// The UDP payload.
-    pub payload: &'a [u8],
-    /// Who sent it.
-    pub src: SocketAddr,
-    /// Arrival time on CLOCK_MONOTONIC, ns.
-    pub arrival_ns: MonoNs,
-    /// Whether `arrival_ns` is the kernel's receive timestamp (true) or a
-    /// clock read after `recvmmsg` returned (false: later, by up to the
-    /// time the datagram waited in the queue).
-    pub kernel_timestamp: bool,
-}
-
-impl Received<'_> {
-    /// Copies the payload out, to send the datagram to another thread.
-    pub fn to_owned(&self) -> OwnedReceived {
-        OwnedReceived {
-            payload: self.payload.to_vec(),
-            src: self.src,
-            arrival_ns: self.arrival_ns,
-            kernel_timestamp: self.kernel_timestamp,
-        }
-    }
-}
-
-/// A [`Received`] owning its payload.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct OwnedReceived {
-    /// See [`Received::payload`].
-    pub payload: Vec<u8>,
-    /// See [`Received::src`].
-    pub src: SocketAddr,
-    /// See [`Received::arrival_ns`].
-    pub arrival_ns: MonoNs,
-    /// See [`Received::kernel_timestamp`].
-    pub kernel_timestamp: bool,
-}
-
-/// The datagrams of one `recvmmsg` call that passed the filters, in
-/// arrival order; valid until the next receive.
-#[derive(Clone, Copy, Debug)]
-pub struct Batch<'a> {
-    buffers: &'a [u8],
-    slot: usize,
-    meta: &'a [Meta],
-}
-
-impl<'a> Batch<'a> {
-    /// Number of datagrams.
-    pub fn len(&self) -> usize {
-        self.meta.len()
-    }
-
-    /// Whether nothing was received (timeout, or nothing queued in
-    /// nonblocking mode, or everything was filtered).
-    pub fn is_empty(&self) -> bool {
-        self.meta.is_empty()
-    }
-
-    /// The `i`-th datagram.
-    pub fn get(&self, i: usize) -> Option<Received<'a>> {
-        let m = self.meta.get(i)?;
-        let start = m.slot * self.slot;
-        Some(Received {
-            payload: &self.buffers[start..start + m.len],
-            src: m.src,
-            arrival_ns: m.arrival_ns,
-            kernel_timestamp: m.kernel_timestamp,
-        })
-    }
-
-    /// The datagrams in arrival order.
-    pub fn iter(&self) -> impl Iterator<Item = Received<'a>> + '_ {
-        (0..self.len()).filter_map(|i| self.get(i))
-    }
 }
 
 /// A bound UDP socket receiving Velodyne packets in batches.
@@ -363,6 +92,41 @@ impl Receiver {
     /// Starts building a receiver.
     pub fn builder() -> ReceiverBuilder {
         ReceiverBuilder::default()
+    }
+
+    /// Wraps a configured, bound socket and allocates the batch buffers.
+    pub(super) fn from_socket(
+        socket: Socket,
+        local_addr: SocketAddr,
+        granted_recv_buffer: usize,
+        config: &ReceiverBuilder,
+    ) -> Receiver {
+        let n = config.batch;
+        Receiver {
+            socket,
+            local_addr,
+            granted_recv_buffer,
+            nonblocking: config.nonblocking,
+            source_filter: config.source_filter,
+            slot: config.max_datagram,
+            buffers: vec![0; n * config.max_datagram],
+            // SAFETY: all-zero bytes are a valid sockaddr_storage (family
+            // AF_UNSPEC), msghdr (null pointers, zero lengths) and mmsghdr.
+            addrs: vec![unsafe { MaybeUninit::zeroed().assume_init() }; n],
+            controls: vec![Control([0; CONTROL_LEN]); n],
+            iovecs: vec![
+                libc::iovec {
+                    iov_base: std::ptr::null_mut(),
+                    iov_len: 0,
+                };
+                n
+            ],
+            // SAFETY: as above.
+            headers: vec![unsafe { MaybeUninit::zeroed().assume_init() }; n],
+            meta: Vec::with_capacity(n),
+            offset: RealtimeOffset::sample(),
+            stats: ReceiverStats::default(),
+        }
     }
 
     /// The bound address (with the actual port when bound to port 0).
@@ -552,29 +316,6 @@ impl AsFd for Receiver {
     fn as_fd(&self) -> BorrowedFd<'_> {
         self.socket.as_fd()
     }
-}
-
-fn set_int_option(socket: &Socket, name: libc::c_int, value: libc::c_int) -> io::Result<()> {
-    // SAFETY: the option value is a live c_int and its exact size is
-    // passed; the fd is owned by `socket` for the duration of the call.
-    let rc = unsafe {
-        libc::setsockopt(
-            socket.as_raw_fd(),
-            libc::SOL_SOCKET,
-            name,
-            (&value as *const libc::c_int).cast(),
-            size_of::<libc::c_int>() as libc::socklen_t,
-        )
-    };
-    if rc == 0 {
-        Ok(())
-    } else {
-        Err(io::Error::last_os_error())
-    }
-}
-
-fn clamp_int(v: usize) -> libc::c_int {
-    libc::c_int::try_from(v).unwrap_or(libc::c_int::MAX)
 }
 
 /// The peer address the kernel wrote into `storage`.
