@@ -10,10 +10,11 @@ use socket2::{Domain, Protocol, Socket, Type};
 
 use super::{Receiver, UdpError};
 
-/// Default receive buffer asked of the kernel. Linux books about 2.3 KiB
-/// per queued 1206-byte packet against twice this, so it holds some 7,000
-/// data packets: over four seconds of a VLP-16 in dual-return mode
-/// (1,508 packets/s), ample for a stalled reader to catch up.
+/// Default receive buffer asked of the kernel. Linux books 2–4 KiB per
+/// queued 1206-byte packet (depending on the NIC driver) against twice
+/// this, so it holds some 4,000–8,000 data packets: seconds of a VLP-16
+/// even in dual-return mode (1,508 packets/s), ample for a stalled reader
+/// to catch up.
 pub const DEFAULT_RECV_BUFFER: usize = 8 << 20;
 /// Default datagrams per `recvmmsg` call.
 pub const DEFAULT_BATCH: usize = 32;
