@@ -317,7 +317,10 @@ impl ScanAssembler {
         let base = self
             .head
             .map_or(0.0, |h| ((h.last_u / 360.0).floor() + 1.0) * 360.0);
-        let mut reference = predicted;
+        // Points move a fraction of a degree apart, so each is unwrapped
+        // against the previous one by keeping the revolution base and
+        // turning it when the phase jumps by more than half a turn.
+        let mut base_prev: Option<(f64, f64)> = None;
         let (mut first, mut last) = (None, None);
         for p in points {
             let az = f64::from(p.azimuth_deg);
@@ -327,11 +330,21 @@ impl ScanAssembler {
                 continue;
             }
             let phase = norm360(az - self.cut_encoder_deg);
-            let u = match reference {
-                Some(r) => phase + 360.0 * ((r - phase) / 360.0).round(),
-                None => base + phase,
+            let turn = match (base_prev, predicted) {
+                (Some((turn, prev)), _) => {
+                    if phase - prev < -180.0 {
+                        turn + 360.0
+                    } else if phase - prev > 180.0 {
+                        turn - 360.0
+                    } else {
+                        turn
+                    }
+                }
+                (None, Some(r)) => 360.0 * ((r - phase) / 360.0).round(),
+                (None, None) => base,
             };
-            reference = Some(u);
+            base_prev = Some((turn, phase));
+            let u = turn + phase;
             first.get_or_insert(u);
             last = Some(u);
             self.us.push(u);

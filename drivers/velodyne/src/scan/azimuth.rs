@@ -32,6 +32,13 @@ pub fn frame_to_encoder_deg(frame_deg: f64) -> f64 {
 /// `a` reduced to `[0, 360)`. `rem_euclid` can round up to exactly 360 for
 /// tiny negative inputs; fold that back to 0 so the range holds.
 pub(crate) fn norm360(a: f64) -> f64 {
+    // Fast paths for the usual case, an angle at most one turn off.
+    if (0.0..360.0).contains(&a) {
+        return a;
+    }
+    if (-360.0..0.0).contains(&a) && a + 360.0 < 360.0 {
+        return a + 360.0;
+    }
     let r = a.rem_euclid(360.0);
     if r >= 360.0 {
         0.0

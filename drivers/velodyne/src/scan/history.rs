@@ -45,8 +45,13 @@ impl History {
             self.entries
                 .partition_point(|e| e.point.time_ns <= first.time_ns)
         };
-        for (i, (p, &u)) in points.iter().zip(us).enumerate() {
-            self.entries.insert(at + i, Entry { point: *p, u });
+        let run = points.iter().zip(us).map(|(p, &u)| Entry { point: *p, u });
+        if at == self.entries.len() {
+            self.entries.extend(run);
+        } else {
+            for (i, e) in run.enumerate() {
+                self.entries.insert(at + i, e);
+            }
         }
     }
 
