@@ -204,12 +204,14 @@ pub fn yuyv_to_rgb_into(
         let r_off = 409 * e + 128;
         let g_off = -100 * d - 208 * e + 128;
         let b_off = 516 * d + 128;
-        for (k, y) in [yuyv[0], yuyv[2]].into_iter().enumerate() {
-            let c = 298 * (i32::from(y) - 16);
-            rgb[k * 3] = clamp_u8((c + r_off) >> 8);
-            rgb[k * 3 + 1] = clamp_u8((c + g_off) >> 8);
-            rgb[k * 3 + 2] = clamp_u8((c + b_off) >> 8);
-        }
+        let c0 = 298 * (i32::from(yuyv[0]) - 16);
+        let c1 = 298 * (i32::from(yuyv[2]) - 16);
+        rgb[0] = clamp_u8((c0 + r_off) >> 8);
+        rgb[1] = clamp_u8((c0 + g_off) >> 8);
+        rgb[2] = clamp_u8((c0 + b_off) >> 8);
+        rgb[3] = clamp_u8((c1 + r_off) >> 8);
+        rgb[4] = clamp_u8((c1 + g_off) >> 8);
+        rgb[5] = clamp_u8((c1 + b_off) >> 8);
     }
     Ok(())
 }

@@ -20,24 +20,24 @@ pub enum DeviceError {
         op: &'static str,
     },
     /// The device is gone (ENODEV, ENXIO, ENOENT on reopen): unplugged; reopen with backoff.
-    #[error("{op} on {device}: device gone ({source})")]
+    #[error("{op} on {device}: device gone ({error})")]
     Gone {
         /// The call that failed.
         op: &'static str,
         /// Device path.
         device: PathBuf,
-        /// The OS error.
-        source: io::Error,
+        /// The OS error (shown in the message, so not chained as a source).
+        error: io::Error,
     },
     /// An I/O error from the driver (EIO, EPIPE, …): the stream is broken; reopen with backoff.
-    #[error("{op} on {device}: I/O error ({source})")]
+    #[error("{op} on {device}: I/O error ({error})")]
     Io {
         /// The call that failed.
         op: &'static str,
         /// Device path.
         device: PathBuf,
-        /// The OS error.
-        source: io::Error,
+        /// The OS error (shown in the message, so not chained as a source).
+        error: io::Error,
     },
     /// A replayed recording has no more frames.
     #[error("{device}: end of recording")]
@@ -57,7 +57,7 @@ impl DeviceError {
                 DeviceError::Gone {
                     op,
                     device: device.to_path_buf(),
-                    source,
+                    error: source,
                 }
             }
             _ if source.kind() == io::ErrorKind::WouldBlock => DeviceError::WouldBlock { op },
@@ -65,7 +65,7 @@ impl DeviceError {
             _ => DeviceError::Io {
                 op,
                 device: device.to_path_buf(),
-                source,
+                error: source,
             },
         }
     }
