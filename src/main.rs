@@ -20,6 +20,10 @@ enum Command {
     Rig(cli::rig::Args),
     /// Calibration helpers: project LiDAR points into a rig's cameras.
     Calib(cli::calib::Args),
+    /// List V4L2 cameras with their by-path names, formats, sizes and frame rates.
+    Cameras(cli::cameras::Args),
+    /// Save N frames of one camera with a CSV of timestamps, sequence numbers and flags.
+    Grab(cli::grab::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -35,6 +39,8 @@ fn main() -> std::process::ExitCode {
         Command::Decode(args) => cli::decode::run(args),
         Command::Rig(args) => cli::rig::run(args),
         Command::Calib(args) => cli::calib::run(args),
+        Command::Cameras(args) => cli::cameras::run(args),
+        Command::Grab(args) => cli::grab::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

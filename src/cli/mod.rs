@@ -1,5 +1,7 @@
 //! One module per subcommand; each has `Args` (clap) and `run`.
 
 pub mod calib;
+pub mod cameras;
 pub mod decode;
+pub mod grab;
 pub mod rig;
