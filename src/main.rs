@@ -16,6 +16,10 @@ struct Cli {
 enum Command {
     /// Decode a Velodyne capture (pcap/pcapng) to CSV, PLY or PCD.
     Decode(cli::decode::Args),
+    /// Send a capture's packets over UDP, paced by their capture times.
+    Replay(cli::replay::Args),
+    /// Receive live Velodyne packets and print one line per scan.
+    Listen(cli::listen::Args),
     /// Inspect a rig file: ROI, TOI and overlaps per camera; intrinsics export/import.
     Rig(cli::rig::Args),
     /// Calibration helpers: project LiDAR points into a rig's cameras.
@@ -37,6 +41,8 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Decode(args) => cli::decode::run(args),
+        Command::Replay(args) => cli::replay::run(args),
+        Command::Listen(args) => cli::listen::run(args),
         Command::Rig(args) => cli::rig::run(args),
         Command::Calib(args) => cli::calib::run(args),
         Command::Cameras(args) => cli::cameras::run(args),

@@ -4,4 +4,7 @@ pub mod calib;
 pub mod cameras;
 pub mod decode;
 pub mod grab;
+pub mod lidar_args;
+pub mod listen;
+pub mod replay;
 pub mod rig;

@@ -152,7 +152,7 @@ impl Tables {
 pub struct Decoder {
     config: DecoderConfig,
     tables: Vec<Tables>,
-    trig: Vec<(f32, f32)>,
+    trig: Box<[(f32, f32); 36000]>,
 }
 
 #[inline]
@@ -247,6 +247,9 @@ impl Decoder {
         out: &mut Vec<Point>,
     ) -> Result<PacketInfo, DecodeError> {
         let info = self.peek(packet)?;
+        let Ok(packet) = <&[u8; DATA_PACKET_LEN]>::try_from(packet) else {
+            return Err(DecodeError::Length { len: packet.len() });
+        };
         let ti = self.tables_for(info.model)?;
         let t = &self.tables[ti];
         let min_range = self.config.min_range_m as f32;
@@ -301,8 +304,15 @@ impl Decoder {
                 } else {
                     return_type
                 };
-                let az_cdeg = (az + slot_offset[k.slot as usize] + k.offset_cdeg) % 36000;
-                let (ca, sa) = trig[az_cdeg as usize];
+                // Each term is below 36000, so two conditional subtractions wrap it.
+                let mut az_cdeg = az + slot_offset[k.slot as usize] + k.offset_cdeg;
+                if az_cdeg >= 36000 {
+                    az_cdeg -= 36000;
+                }
+                if az_cdeg >= 36000 {
+                    az_cdeg -= 36000;
+                }
+                let (ca, sa) = trig[az_cdeg as usize % 36000];
                 let xy = distance * k.cos_el;
                 // Velodyne frame (y forward, x right) turned into ROS (x forward, y left).
                 let xv = xy * sa - k.horiz_offset * ca;
@@ -347,11 +357,11 @@ fn dual_return(packet: &[u8], block: usize, ch: usize) -> Option<ReturnType> {
 }
 
 /// Cosine and sine of every azimuth in hundredths of a degree.
-fn trig_table() -> Vec<(f32, f32)> {
-    (0..36000)
-        .map(|i| {
-            let (s, c) = (f64::from(i) * 0.01).to_radians().sin_cos();
-            (c as f32, s as f32)
-        })
-        .collect()
+fn trig_table() -> Box<[(f32, f32); 36000]> {
+    let mut table = Box::new([(0.0f32, 0.0f32); 36000]);
+    for (i, cs) in table.iter_mut().enumerate() {
+        let (s, c) = (i as f64 * 0.01).to_radians().sin_cos();
+        *cs = (c as f32, s as f32);
+    }
+    table
 }

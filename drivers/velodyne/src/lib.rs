@@ -5,7 +5,9 @@
 //! are sans-IO: fed bytes and times, they return values; only the UDP
 //! receiver touches a socket.
 
+pub mod calibration;
 pub mod clock;
+pub mod decode;
 pub mod model;
 pub mod packet;
 pub mod pcap;
@@ -13,8 +15,11 @@ pub mod point;
 pub mod position;
 pub mod replay;
 pub mod scan;
+pub mod stream;
 pub mod udp;
 
+pub use calibration::Calibration;
+pub use decode::{DecodeError, Decoder, DecoderConfig};
 pub use model::{Model, ReturnMode};
 pub use packet::PacketInfo;
 pub use point::{MonoNs, Point, ReturnType};

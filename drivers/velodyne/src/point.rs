@@ -21,8 +21,9 @@ pub enum ReturnType {
 /// `time_ns` is the firing time: the packet stamp the caller handed to the
 /// decoder plus this firing's offset from the model's timing table. The
 /// decode command stamps packets with device time (ns past the top of the
-/// hour); the scan assembler stamps them with mapped `CLOCK_MONOTONIC` time,
-/// so every point that leaves a [`crate::scan::Scan`] is on the host clock.
+/// hour); [`crate::stream::LidarStream`] stamps them with mapped
+/// `CLOCK_MONOTONIC` time, so every point of a scan it emits is on the host
+/// clock.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 #[repr(C)]
 pub struct Point {
