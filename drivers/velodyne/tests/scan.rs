@@ -277,7 +277,7 @@ fn unique_points(packets: &[(PacketInfo, Vec<Point>)]) -> Vec<Point> {
 
 #[test]
 fn cuts_split_the_sweep_exactly_at_the_cut() {
-    for cut in [180.0f32, 0.0, 90.0, -135.0] {
+    for cut in [180.0f32, 0.0, 90.0, -135.0, -180.0] {
         let stream = Stream::new(VLP16);
         let packets: Vec<_> = (0..420).map(|k| stream.packet(k)).collect();
         let mut a = assembler(cut);
@@ -683,6 +683,26 @@ fn sectors_before_a_full_sweep_are_not_reported() {
         ..ScanConfig::default()
     })
     .is_err());
+    for bad in [
+        ScanConfig {
+            reorder_window: 17,
+            ..ScanConfig::default()
+        },
+        ScanConfig {
+            rpm: Some(5000.0),
+            ..ScanConfig::default()
+        },
+        ScanConfig {
+            history_deg: 300.0,
+            ..ScanConfig::default()
+        },
+        ScanConfig {
+            hole_deg: 0.0,
+            ..ScanConfig::default()
+        },
+    ] {
+        assert!(ScanAssembler::new(bad).is_err(), "{bad:?}");
+    }
 }
 
 #[test]
@@ -780,5 +800,43 @@ proptest! {
         let st = a.stats();
         prop_assert_eq!(emitted, st.points);
         prop_assert_eq!(st.packets, packets.len() as u64);
+    }
+}
+
+/// Holes longer than half a turn, and one longer than a whole turn, are
+/// bridged by predicting the sweep from device time: points still land in
+/// their true revolution.
+#[test]
+fn long_holes_keep_points_in_their_revolution() {
+    for rpm in [None, Some(602.8f32)] {
+        let stream = Stream::new(VLP16);
+        let packets: Vec<_> = (0..700)
+            .filter(|k| !(150..200).contains(k) && !(300..420).contains(k))
+            .map(|k| stream.packet(k))
+            .collect();
+        let mut a = ScanAssembler::new(ScanConfig {
+            rpm,
+            ..ScanConfig::default()
+        })
+        .expect("config");
+        let run = feed(&mut a, &packets);
+        let st = a.stats();
+        assert_eq!(
+            (st.lost_packets, st.late, st.resets),
+            (170, 0, 0),
+            "{rpm:?}"
+        );
+        check_partition(&stream, 180.0, &unique_points(&packets), &run.scans);
+        let short: Vec<f32> = run
+            .scans
+            .iter()
+            .filter(|s| s.azimuth_coverage_deg < 300.0)
+            .map(|s| s.azimuth_coverage_deg)
+            .collect();
+        assert!(short.len() >= 4, "{short:?}");
+        // 120 lost packets are 576°, over a whole cut-to-cut revolution,
+        // which therefore has no scan.
+        let revs: Vec<i64> = run.scans.iter().map(|s| s.revolution).collect();
+        assert!(revs.windows(2).any(|w| w[1] == w[0] + 2), "{revs:?}");
     }
 }

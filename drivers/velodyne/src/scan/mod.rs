@@ -41,7 +41,7 @@ pub struct ScanConfig {
     /// Packets of reordering tolerated: a scan or sector is closed only
     /// once the sweep is this many packet intervals past its end, so a
     /// packet overtaken by that many neighbours is still merged in place.
-    /// 0 closes on the first point past the edge.
+    /// 0 closes on the first point past the edge; at most 16.
     pub reorder_window: u32,
     /// A jump of device time (µs) beyond which the sensor is taken to have
     /// rebooted or its clock to have stepped: the open scans are closed as
@@ -82,6 +82,10 @@ pub enum ScanConfigError {
     /// `hole_deg` not a positive angle below 360.
     #[error("scan config: hole_deg = {0} must be in (0, 360)")]
     Hole(f32),
+    /// `reorder_window` so long that scans would lag by a large part of a
+    /// revolution and sector sweeps would leave the history unreported.
+    #[error("scan config: reorder_window = {0} packets is above the limit of 16")]
+    ReorderWindow(u32),
     /// `history_deg` cannot hold a revolution.
     #[error("scan config: history_deg = {0} must be in [360, 3600]")]
     History(f32),
@@ -97,6 +101,9 @@ impl ScanConfig {
             if !(60.0..=1500.0).contains(&rpm) {
                 return Err(ScanConfigError::Rpm(rpm));
             }
+        }
+        if self.reorder_window > 16 {
+            return Err(ScanConfigError::ReorderWindow(self.reorder_window));
         }
         if !(self.hole_deg > 0.0 && self.hole_deg < 360.0) {
             return Err(ScanConfigError::Hole(self.hole_deg));
