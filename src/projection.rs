@@ -161,6 +161,12 @@ impl CameraModel {
 
     /// Projects every point of `pts` that lands in the image into `out`
     /// (cleared first) as `(index into pts, projection)`, in input order.
+    ///
+    ///
+    /// A plain loop over [`project`](Self::project) measured fastest: most
+    /// points of a 360° scan are behind any one camera and leave after the
+    /// first dot product, which a branch-free lane version (tried) cannot
+    /// exploit.
     pub fn project_batch(&self, pts: &[Point], out: &mut Vec<(u32, Projected)>) {
         out.clear();
         for (i, p) in pts.iter().enumerate() {
@@ -217,6 +223,34 @@ impl CameraModel {
     /// best iterate, not an exact inverse.
     pub fn undistort_normalized(&self, u: f64, v: f64) -> (f64, f64) {
         self.undistort_normalized_checked(u, v).0
+    }
+
+    /// Undistorts like [`undistort_normalized`](Self::undistort_normalized)
+    /// but never returns a point past the radius where the lens model is
+    /// valid ([`valid_radius_squared_limit`](Self::valid_radius_squared_limit)):
+    /// a pixel the model cannot invert (a corner beyond the largest
+    /// distorted radius the polynomial reaches) maps to that radius, in the
+    /// pixel's direction. This is what the ROI back-projects.
+    pub fn undistort_normalized_bounded(&self, u: f64, v: f64) -> (f64, f64) {
+        let ((x, y), ok) = self.undistort_normalized_checked(u, v);
+        let r2 = x * x + y * y;
+        if ok && r2 <= self.r2_limit64 {
+            return (x, y);
+        }
+        let (dx, dy) = if ok {
+            (x, y)
+        } else {
+            (
+                (u - self.k64[2]) / self.k64[0],
+                (v - self.k64[3]) / self.k64[1],
+            )
+        };
+        let norm = (dx * dx + dy * dy).sqrt();
+        if norm == 0.0 || !self.r2_limit64.is_finite() {
+            return (x, y);
+        }
+        let scale = self.r2_limit64.sqrt() / norm;
+        (dx * scale, dy * scale)
     }
 
     /// [`undistort_normalized`](Self::undistort_normalized) plus whether the
@@ -315,4 +349,105 @@ pub fn border_pixels(width: u32, height: u32, step_px: u32) -> Vec<(f64, f64)> {
         out.push((w, y));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::PixelFormat;
+
+    fn camera(distortion: [f64; 5]) -> Camera {
+        Camera {
+            name: "test".into(),
+            device: "/dev/null".into(),
+            width: 640,
+            height: 480,
+            format: PixelFormat::Mjpg,
+            fps: 30.0,
+            fx: 400.0,
+            fy: 400.0,
+            cx: 320.0,
+            cy: 240.0,
+            distortion,
+            // Looking forward along LiDAR x.
+            rotation: [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]],
+            translation: [0.0, 0.0, 0.0],
+            latency_ms: 0.0,
+            exposure_ms: 10.0,
+        }
+    }
+
+    #[test]
+    fn points_far_outside_the_view_do_not_fold_into_the_image() {
+        // r·(1 − 0.4r²) turns back at r ≈ 0.91: a point 61° off to the
+        // right (r = 1.8) lands, by the raw polynomial, at distorted radius
+        // −0.53, i.e. in the LEFT half of the image.
+        let m = CameraModel::new(&camera([-0.4, 0.0, 0.0, 0.0, 0.0]));
+        let p = [1.0, -1.8, 0.0]; // x forward, 1.8 m to the right
+        let (u, v, _) = m.project_unchecked(p).expect("in front");
+        assert!(
+            m.contains(u, v) && u < 320.0,
+            "raw pixel ({u}, {v}) should fold into the image"
+        );
+        assert_eq!(m.project([1.0, -1.8, 0.0]), None);
+        assert!(m.valid_radius_squared_limit() < 1.0);
+        // An ordinary in-view point still projects.
+        assert!(m.project([10.0, -1.0, 0.5]).is_some());
+    }
+
+    #[test]
+    fn batch_equals_point_by_point() {
+        let m = CameraModel::new(&camera([-0.2, 0.05, 0.001, -0.001, 0.0]));
+        let pts: Vec<Point> = (0..2000)
+            .map(|i| {
+                let a = f64::from(i) * 0.0031;
+                Point {
+                    x: (8.0 * a.cos()) as f32,
+                    y: (8.0 * a.sin()) as f32,
+                    z: (f64::from(i % 16) * 0.2 - 1.5) as f32,
+                    ..Point::default()
+                }
+            })
+            .collect();
+        let mut out = vec![(
+            99,
+            Projected {
+                u: 0.0,
+                v: 0.0,
+                depth: 0.0,
+            },
+        )];
+        m.project_batch(&pts, &mut out);
+        let want: Vec<(u32, Projected)> = pts
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| m.project([p.x, p.y, p.z]).map(|q| (i as u32, q)))
+            .collect();
+        assert!(!want.is_empty() && want.len() < pts.len());
+        assert_eq!(out, want);
+    }
+
+    #[test]
+    fn undistort_inverts_distort_with_tangential_terms() {
+        let m = CameraModel::new(&camera([-0.28, 0.09, 0.002, -0.0015, -0.01]));
+        for (u, v) in border_pixels(640, 480, 16) {
+            let ((x, y), ok) = m.undistort_normalized_checked(u, v);
+            assert!(ok, "({u}, {v})");
+            let (xd, yd) = m.distort_normalized(x, y);
+            assert!((xd * 400.0 + 320.0 - u).abs() < 1e-9 && (yd * 400.0 + 240.0 - v).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn bounded_undistort_clips_uninvertible_corners() {
+        // Max distorted radius of r(1 − 0.5r²) is 0.544 at r = 0.816; the
+        // corner sits at distorted radius 1.0.
+        let m = CameraModel::new(&camera([-0.5, 0.0, 0.0, 0.0, 0.0]));
+        let ((_, _), ok) = m.undistort_normalized_checked(-0.5, -0.5);
+        assert!(!ok);
+        let (x, y) = m.undistort_normalized_bounded(-0.5, -0.5);
+        let r = (x * x + y * y).sqrt();
+        assert!((r - (2.0f64 / 3.0).sqrt()).abs() < 2e-3, "r = {r}");
+        assert!(x < 0.0 && y < 0.0);
+    }
 }

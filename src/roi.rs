@@ -40,7 +40,9 @@ pub fn wrap_deg(a: f64) -> f64 {
 impl Roi {
     /// The ROI of a camera: the whole image border, sampled every
     /// [`BORDER_STEP_PX`] pixels and undistorted, back-projected at depth
-    /// `depth_m` into the LiDAR frame.
+    /// `depth_m` into the LiDAR frame. Border pixels the lens model cannot
+    /// invert count at the edge of its valid radius
+    /// ([`CameraModel::undistort_normalized_bounded`]).
     pub fn of_camera(cam: &Camera, depth_m: f64) -> Roi {
         let pixels = border_pixels(cam.width, cam.height, BORDER_STEP_PX);
         Roi::of_pixels(cam, depth_m, &pixels, true)
@@ -55,7 +57,7 @@ impl Roi {
             .iter()
             .map(|&(u, v)| {
                 let (x, y) = if undistort {
-                    model.undistort_normalized(u, v)
+                    model.undistort_normalized_bounded(u, v)
                 } else {
                     ((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy)
                 };

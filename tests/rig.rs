@@ -308,7 +308,7 @@ fn opencv_yaml_as_opencv_writes_it() {
     assert_eq!((i.width, i.height), (640, 480));
     assert_eq!(i.fx, 5.1191228421193506e+02);
     assert_eq!(i.cy, 2.4e+02);
-    assert_eq!(i.distortion[4], -1.4824552672213360e-01);
+    assert_eq!(i.distortion[4], -1.482_455_267_221_336e-1);
     let doc = opencv_yaml::parse(text).expect("parses");
     assert!(doc.iter().any(|(k, v)| k == "calibration_time"
         && *v == opencv_yaml::OpenCvValue::Scalar("Sat 13 Dec 2025 10:00:00 CET".into())));
