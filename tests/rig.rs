@@ -561,3 +561,61 @@ fn calib_project_writes_one_row_per_point_and_camera() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("`z`"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn rig_export_then_import_intrinsics_through_the_binary() {
+    let dir =
+        std::env::temp_dir().join(format!("hydraview-intrinsics-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let rig = shipped();
+    for format in ["camera-info", "opencv"] {
+        let out = bin()
+            .args([
+                "rig",
+                "export-intrinsics",
+                SHIPPED,
+                "--camera",
+                "rear",
+                "--format",
+                format,
+            ])
+            .output()
+            .expect("run hydraview");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // Import the rear camera's intrinsics into the front camera.
+        let file = dir.join(format!("rear.{format}.yaml"));
+        std::fs::write(&file, &out.stdout).expect("write");
+        let out = bin()
+            .args(["rig", "import-intrinsics", SHIPPED, "--camera", "front"])
+            .arg(&file)
+            .output()
+            .expect("run hydraview");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let updated =
+            Rig::from_toml_str(&String::from_utf8(out.stdout).expect("utf-8")).expect("valid rig");
+        let (front, rear) = (
+            updated.camera("front").expect("front"),
+            rig.camera("rear").expect("rear"),
+        );
+        assert_eq!(
+            Intrinsics {
+                camera_name: String::new(),
+                ..Intrinsics::of_camera(front)
+            },
+            Intrinsics {
+                camera_name: String::new(),
+                ..Intrinsics::of_camera(rear)
+            }
+        );
+        assert_eq!(front.rotation, rig.camera("front").expect("front").rotation);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
