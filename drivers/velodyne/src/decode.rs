@@ -275,37 +275,52 @@ impl Decoder {
         for (slot, off) in slot_offset.iter_mut().take(t.slots_used).enumerate() {
             *off = ((2 * span * slot as u64 * slot_ns + denom / 2) / denom) as u32;
         }
+        // Per channel, for this packet: azimuth offset from the block's
+        // azimuth (sweep + laser offset, in [0, 72000)) and firing offset.
+        let mut chan_az = [0u32; 32];
+        let mut chan_ns = [0u64; 32];
+        for (ch, k) in t.channels.iter().enumerate() {
+            chan_az[ch] = slot_offset[k.slot as usize % 48] + k.offset_cdeg;
+            chan_ns[ch] = u64::from(k.slot) * slot_ns;
+        }
         let trig = &self.trig;
         let return_type = match mode {
             ReturnMode::Last => ReturnType::Last,
             _ => ReturnType::Strongest,
-        };
+        } as u8;
+        let mut buf = [Point::default(); 32];
 
         for block in 0..BLOCKS {
             let at = block * BLOCK_LEN;
             let az = u32::from(le16(packet, at + 2));
             let seq_offset = if pair { block / 2 } else { block } as u64 * block_ns;
             let base_ns = stamp_ns + seq_offset;
-            for (ch, k) in t.channels.iter().enumerate() {
-                let o = at + 4 + ch * 3;
-                let raw = le16(packet, o);
-                if raw == 0 {
-                    continue;
-                }
+            let data: &[u8; 96] = match packet[at + 4..at + BLOCK_LEN].try_into() {
+                Ok(d) => d,
+                Err(_) => continue, // unreachable: the slice is 96 bytes
+            };
+            // Every channel is computed and written; `n` advances only for
+            // kept points, which keeps the loop free of unpredictable branches.
+            let mut n = 0usize;
+            for ch in 0..32 {
+                let k = &t.channels[ch];
+                let raw = u16::from_le_bytes([data[ch * 3], data[ch * 3 + 1]]);
                 let distance = raw as f32 * t.resolution + k.dist_correction;
-                if distance < min_range || distance > max_range {
-                    continue;
-                }
+                let mut keep = raw != 0 && distance >= min_range && distance <= max_range;
                 let rt = if pair {
                     match dual_return(packet, block, ch) {
-                        Some(rt) => rt,
-                        None => continue,
+                        Some(rt) => rt as u8,
+                        None => {
+                            keep = false;
+                            0
+                        }
                     }
                 } else {
                     return_type
                 };
-                // Each term is below 36000, so two conditional subtractions wrap it.
-                let mut az_cdeg = az + slot_offset[k.slot as usize] + k.offset_cdeg;
+                // Both terms are below 36000 and 72000, so two conditional
+                // subtractions wrap the sum.
+                let mut az_cdeg = az + chan_az[ch];
                 if az_cdeg >= 36000 {
                     az_cdeg -= 36000;
                 }
@@ -321,19 +336,21 @@ impl Decoder {
                 // manuals add it to z alone (ROS's rawdata also tilts it into
                 // the horizontal distance, a few mm apart).
                 let z = distance * k.sin_el + k.vert_offset;
-                out.push(Point {
+                buf[n] = Point {
                     x: yv,
                     y: -xv,
                     z,
                     distance,
                     azimuth_deg: az_cdeg as f32 * 0.01,
-                    intensity: packet[o + 2],
+                    intensity: data[ch * 3 + 2],
                     ring: k.ring,
-                    return_type: rt as u8,
+                    return_type: rt,
                     laser: k.laser,
-                    time_ns: base_ns + u64::from(k.slot) * slot_ns,
-                });
+                    time_ns: base_ns + chan_ns[ch],
+                };
+                n += usize::from(keep);
             }
+            out.extend_from_slice(&buf[..n]);
         }
         Ok(info)
     }
