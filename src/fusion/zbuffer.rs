@@ -35,7 +35,16 @@ impl AzimuthFilter {
     /// Whether the LiDAR-frame point `(x, y, ·)` lies in the ROI's azimuths.
     #[inline]
     pub fn contains(&self, x: f32, y: f32) -> bool {
-        self.cx * x + self.cy * y >= self.cos_half * (x * x + y * y).sqrt()
+        // dot ≥ cos·r, squared to avoid the square root: with cos ≥ 0 both
+        // sides must be non-negative; with cos < 0 (ROI wider than 180°)
+        // any dot ≥ 0 passes and a negative dot must stay above cos·r.
+        let dot = self.cx * x + self.cy * y;
+        let rr = self.cos_half * self.cos_half * (x * x + y * y);
+        if self.cos_half >= 0.0 {
+            dot >= 0.0 && dot * dot >= rr
+        } else {
+            dot >= 0.0 || dot * dot <= rr
+        }
     }
 }
 
@@ -208,8 +217,16 @@ pub fn fuse_camera_with(
             continue;
         };
         stats.in_image += 1;
-        let (col, row) = q.pixel();
-        let idx = row as usize * width + col as usize;
+        // Same pixel as `Projected::pixel` (u, v ≥ −0.5, so adding 0.5 and
+        // truncating is rounding) without the `roundf` library call, which
+        // baseline x86-64 has no instruction for.
+        let (col, row) = ((q.u + 0.5) as usize, (q.v + 0.5) as usize);
+        let idx = row * width + col;
+        if col >= width || idx >= depth.len() {
+            // Unreachable while the model honours its bounds contract; a
+            // skipped point is better than a panic in the daemon.
+            continue;
+        }
         if let (Some(c), Some(rgb)) = (cloud.as_mut(), rgb) {
             let px = &rgb[idx * 3..idx * 3 + 3];
             c.points.push(ColoredPoint {
@@ -258,8 +275,14 @@ pub fn fuse_camera_with(
 /// `point − frame` in whole microseconds, saturated to i32.
 #[inline]
 pub fn time_offset_us(point_ns: MonoNs, frame_ns: MonoNs) -> i32 {
-    let d = (point_ns as i128 - frame_ns as i128) / 1000;
-    d.clamp(i32::MIN as i128, i32::MAX as i128) as i32
+    // i64 arithmetic (i128 division is a library call, 30× slower on the
+    // hot path); saturating so a wild clock cannot wrap the sign.
+    let d = if point_ns >= frame_ns {
+        i64::try_from(point_ns - frame_ns).unwrap_or(i64::MAX)
+    } else {
+        i64::try_from(frame_ns - point_ns).map_or(i64::MIN, |v| -v)
+    } / 1000;
+    d.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32
 }
 
 fn check_layers(model: &CameraModel, layers: &CameraLayersMut<'_>) -> Result<(), FuseError> {
