@@ -100,6 +100,11 @@ struct Channel {
     ring: u8,
     laser: u8,
     slot: u8,
+    /// Raw distances kept by the range limits are `raw_lo ..= raw_lo +
+    /// raw_span`, found with the decoder's own f32 arithmetic. A channel that
+    /// keeps nothing has `raw_lo` above every raw value.
+    raw_lo: u32,
+    raw_span: u32,
 }
 
 struct Tables {
@@ -112,7 +117,7 @@ struct Tables {
 }
 
 impl Tables {
-    fn new(model: Model, cal: &Calibration) -> Tables {
+    fn new(model: Model, cal: &Calibration, min_range: f32, max_range: f32) -> Tables {
         let timing = model.timing();
         let rings = cal.rings();
         let n = cal.lasers.len();
@@ -131,7 +136,15 @@ impl Tables {
                 ring: rings[laser],
                 laser: laser as u8,
                 slot: timing.channel_slot[ch],
+                raw_lo: u32::MAX,
+                raw_span: 0,
             };
+            let resolution = cal.distance_resolution_m as f32;
+            let (lo, hi) = raw_range(resolution, c.dist_correction, min_range, max_range);
+            if lo <= hi {
+                c.raw_lo = lo;
+                c.raw_span = hi - lo;
+            }
         }
         let slots_used = channels
             .iter()
@@ -230,7 +243,12 @@ impl Decoder {
             }
             None => Calibration::default_for(model),
         };
-        self.tables.push(Tables::new(model, &cal));
+        self.tables.push(Tables::new(
+            model,
+            &cal,
+            self.config.min_range_m as f32,
+            self.config.max_range_m as f32,
+        ));
         Ok(self.tables.len() - 1)
     }
 
@@ -252,8 +270,6 @@ impl Decoder {
         };
         let ti = self.tables_for(info.model)?;
         let t = &self.tables[ti];
-        let min_range = self.config.min_range_m as f32;
-        let max_range = self.config.max_range_m as f32;
         out.reserve(BLOCKS * 32);
 
         let mode = info.return_mode;
@@ -306,7 +322,8 @@ impl Decoder {
                 let k = &t.channels[ch];
                 let raw = u16::from_le_bytes([data[ch * 3], data[ch * 3 + 1]]);
                 let distance = raw as f32 * t.resolution + k.dist_correction;
-                let mut keep = raw != 0 && distance >= min_range && distance <= max_range;
+                // One unsigned compare: raw in [raw_lo, raw_lo + raw_span].
+                let mut keep = u32::from(raw).wrapping_sub(k.raw_lo) <= k.raw_span;
                 let rt = if pair {
                     match dual_return(packet, block, ch) {
                         Some(rt) => rt as u8,
@@ -327,7 +344,7 @@ impl Decoder {
                 if az_cdeg >= 36000 {
                     az_cdeg -= 36000;
                 }
-                let (ca, sa) = trig[az_cdeg as usize % 36000];
+                let (ca, sa) = trig[(az_cdeg as usize).min(35_999)];
                 let xy = distance * k.cos_el;
                 // Velodyne frame (y forward, x right) turned into ROS (x forward, y left).
                 let xv = xy * sa - k.horiz_offset * ca;
@@ -336,7 +353,8 @@ impl Decoder {
                 // manuals add it to z alone (ROS's rawdata also tilts it into
                 // the horizontal distance, a few mm apart).
                 let z = distance * k.sin_el + k.vert_offset;
-                buf[n] = Point {
+                // n <= ch < 32, so the mask only tells the compiler.
+                buf[n & 31] = Point {
                     x: yv,
                     y: -xv,
                     z,
@@ -381,4 +399,67 @@ fn trig_table() -> Box<[(f32, f32); 36000]> {
         *cs = (c as f32, s as f32);
     }
     table
+}
+
+/// The raw distances `1..=65535` whose distance `raw × resolution +
+/// correction` (in the decoder's f32 arithmetic) lies in `[min, max]`, as an
+/// inclusive range; `lo > hi` when there is none. Raw 0 means no return.
+fn raw_range(resolution: f32, correction: f32, min: f32, max: f32) -> (u32, u32) {
+    let kept = |raw: u32| {
+        let d = raw as f32 * resolution + correction;
+        d >= min && d <= max
+    };
+    let estimate = |m: f32| (((m - correction) / resolution).round()).clamp(1.0, 65535.0) as u32;
+    // The closed form is within a step or two of the truth; settle it exactly.
+    let mut lo = estimate(min);
+    while lo > 1 && kept(lo - 1) {
+        lo -= 1;
+    }
+    while lo <= 65535 && !kept(lo) && (lo as f32 * resolution + correction) < min {
+        lo += 1;
+    }
+    let mut hi = estimate(max);
+    while hi < 65535 && kept(hi + 1) {
+        hi += 1;
+    }
+    while hi >= 1 && !kept(hi) && (hi as f32 * resolution + correction) > max {
+        hi -= 1;
+    }
+    if lo > 65535 || hi < 1 || !kept(lo) || !kept(hi) {
+        return (1, 0);
+    }
+    (lo, hi)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::raw_range;
+
+    /// The closed form settles on exactly what a per-value check keeps.
+    #[test]
+    fn raw_range_matches_brute_force() {
+        for &(res, corr, min, max) in &[
+            (0.002f32, 0.0f32, 0.1f32, 200.0f32),
+            (0.004, 0.0, 0.1, 200.0),
+            (0.002, 0.013, 0.1, 50.0),
+            (0.002, -0.02, 0.0, 1000.0),
+            (0.002, 0.0, 150.0, 140.0),
+            (0.002, 0.0, 500.0, 600.0),
+        ] {
+            let kept: Vec<u32> = (1..=65535u32)
+                .filter(|&r| {
+                    let d = r as f32 * res + corr;
+                    d >= min && d <= max
+                })
+                .collect();
+            let (lo, hi) = raw_range(res, corr, min, max);
+            match (kept.first(), kept.last()) {
+                (Some(&a), Some(&b)) => {
+                    assert_eq!((lo, hi), (a, b), "{res} {corr} {min} {max}");
+                    assert_eq!(kept.len() as u32, b - a + 1);
+                }
+                _ => assert!(lo > hi, "{res} {corr} {min} {max}: nothing kept"),
+            }
+        }
+    }
 }
