@@ -2,6 +2,8 @@
 //! depth (red near, green far, as in the paper's Fig. 8), the six views side
 //! by side as a 360° panorama, and PNG files of either.
 
+#![warn(missing_docs)]
+
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};

@@ -8,6 +8,8 @@
 //! ring and time offset with a z-buffer. Nothing here allocates per scan
 //! except the optional cloud vector's growth.
 
+#![warn(missing_docs)]
+
 pub mod cloud;
 pub mod layout;
 pub mod zbuffer;

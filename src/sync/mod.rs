@@ -12,6 +12,8 @@
 //! (the paper's mode) and [`StreamingSync`] decides each camera as soon as its
 //! sector has been swept.
 
+#![warn(missing_docs)]
+
 mod scan;
 mod streaming;
 pub mod threshold;
