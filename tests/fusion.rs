@@ -527,3 +527,42 @@ fn overlay_png_round_trip_and_panorama() {
     ));
     assert!(RgbImage::from_raw(2, 2, vec![0; 11]).is_err());
 }
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// The z-buffer result does not depend on the order of the points.
+        #[test]
+        fn depth_layer_is_order_independent(seed in any::<u64>(), n in 10usize..400) {
+            let (model, roi, layout) = front_setup();
+            let mut s = seed | 1;
+            let mut next = move || { s ^= s << 13; s ^= s >> 7; s ^= s << 17; s };
+            // Points crowded into a small patch so many share pixels.
+            let pts: Vec<Point> = (0..n)
+                .map(|i| {
+                    let r = 2.0 + (next() % 2800) as f32 / 100.0;
+                    let a = ((next() % 200) as f32 / 100.0 - 1.0).to_radians();
+                    let e = ((next() % 200) as f32 / 100.0 - 1.0).to_radians();
+                    point(r * e.cos() * a.cos(), r * e.cos() * a.sin(), r * e.sin(), i as u8, 0, 0)
+                })
+                .collect();
+            let mut shuffled = pts.clone();
+            for i in (1..shuffled.len()).rev() {
+                let j = (next() % (i as u64 + 1)) as usize;
+                shuffled.swap(i, j);
+            }
+            let mut b1 = layout.allocate();
+            let mut b2 = layout.allocate();
+            let mut v1 = layout.split_mut(b1.as_bytes_mut()).unwrap();
+            let mut v2 = layout.split_mut(b2.as_bytes_mut()).unwrap();
+            let s1 = fuse_camera(&model, &roi, &pts, 0, &mut v1[0]).unwrap();
+            let s2 = fuse_camera(&model, &roi, &shuffled, 0, &mut v2[0]).unwrap();
+            prop_assert_eq!(s1.new_pixels, s2.new_pixels);
+            prop_assert!(s1.replaced + s1.occluded > 0 || n < 50);
+            prop_assert_eq!(v1[0].depth.as_deref(), v2[0].depth.as_deref());
+        }
+    }
+}

@@ -572,3 +572,44 @@ fn streaming_stalled_camera_goes_missing_alone() {
     assert_eq!(second.decision.status, SyncStatus::Missing);
     assert_eq!(sync.next_deadline(), None);
 }
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Whatever the frame times and target, once the deadline has
+        /// passed the choice is the nearest stored frame, Fresh exactly when
+        /// its gap is within the threshold.
+        #[test]
+        fn decision_is_nearest_and_status_matches_gap(
+            gaps in proptest::collection::vec(1u64..80_000_000, 1..12),
+            start in 0u64..200_000_000,
+            target in 0u64..1_000_000_000,
+            threshold in 1u64..40_000_000,
+        ) {
+            let config = SyncConfig { threshold: ThresholdMode::FixedNs(threshold), ..SyncConfig::default() };
+            let mut sync = Synchronizer::new(1, config).unwrap();
+            let mut t = start;
+            let mut frames = Vec::new();
+            for (i, g) in gaps.iter().enumerate() {
+                t += g;
+                let f = FrameStamp { seq: i as u64, time_ns: t };
+                frames.push(f);
+                sync.push_frame(0, f).unwrap();
+            }
+            sync.begin_scan(0, &[target]).unwrap();
+            let s = sync.poll(u64::MAX - 1).expect("deadline long passed");
+            let d = s.decisions[0];
+            let want = nearest(&frames, target);
+            let dist = (want.time_ns as i64 - target as i64).unsigned_abs();
+            if dist > config.stale_after_ns {
+                prop_assert_eq!(d.status, SyncStatus::Missing);
+            } else {
+                prop_assert_eq!(d.frame.map(|f| (f.time_ns as i64 - target as i64).unsigned_abs()), Some(dist));
+                prop_assert_eq!(d.status == SyncStatus::Fresh, dist <= threshold);
+                prop_assert_eq!(d.gap_ns, d.frame.unwrap().time_ns as i64 - target as i64);
+            }
+        }
+    }
+}
