@@ -4,6 +4,7 @@
 //! projection, fusion) and the pieces the binary composes. See
 //! `../shared/DESIGN.md` for the architecture.
 
+pub mod calib;
 pub mod fusion;
 pub mod overlay;
 pub mod projection;
