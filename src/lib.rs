@@ -10,8 +10,10 @@ pub mod overlay;
 pub mod projection;
 pub mod rig;
 pub mod roi;
+pub mod subscribe;
 pub mod sync;
 pub mod toi;
+pub mod transport;
 
 pub use camera;
 pub use velodyne;
