@@ -10,6 +10,7 @@ pub mod overlay;
 pub mod projection;
 pub mod rig;
 pub mod roi;
+pub mod sim;
 pub mod subscribe;
 pub mod sync;
 pub mod toi;
