@@ -10,6 +10,8 @@
 //! a view's pose maps board points into the camera frame (x right, y down,
 //! z forward); pixel centres sit at integer coordinates.
 
+pub mod board;
+pub mod corners;
 pub mod intrinsic;
 pub mod lens;
 pub mod lm;
