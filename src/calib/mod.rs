@@ -12,9 +12,11 @@
 
 pub mod board;
 pub mod corners;
+pub mod extrinsic;
 pub mod intrinsic;
 pub mod lens;
 pub mod lm;
+pub mod pnp;
 pub mod zhang;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
