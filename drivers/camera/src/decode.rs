@@ -4,6 +4,7 @@
 //! pixels into the given slice, so there is no intermediate image. YUYV → RGB is done by
 //! hand with BT.601 limited-range integer arithmetic, the convention of UVC webcams.
 
+use zune_jpeg::zune_core::bytestream::ZCursor;
 use zune_jpeg::zune_core::colorspace::ColorSpace;
 use zune_jpeg::zune_core::options::DecoderOptions;
 use zune_jpeg::JpegDecoder;
@@ -64,17 +65,23 @@ pub enum DecodeError {
 
 fn jpeg_options() -> DecoderOptions {
     // Strict mode turns truncated or garbled entropy data into an error instead of a
-    // silently grey lower half, which is how a bad USB transfer usually looks.
+    // silently grey lower half, which is how a bad USB transfer usually looks. It costs
+    // nothing measurable: it only changes what happens on a marker or bit error.
+    // The SIMD paths (AVX2 IDCT, upsampling, colour conversion) are on by default and
+    // chosen at run time, so no target-cpu flag is needed.
     DecoderOptions::default()
         .jpeg_set_out_colorspace(ColorSpace::RGB)
         .set_strict_mode(true)
 }
 
+fn jpeg_error(e: impl std::fmt::Debug) -> DecodeError {
+    DecodeError::Jpeg(format!("{e:?}"))
+}
+
 /// The (width, height) in a JPEG's header, without decoding the image.
 pub fn mjpeg_dimensions(jpeg: &[u8]) -> Result<(u32, u32), DecodeError> {
-    let mut dec = JpegDecoder::new_with_options(jpeg, jpeg_options());
-    dec.decode_headers()
-        .map_err(|e| DecodeError::Jpeg(format!("{e:?}")))?;
+    let mut dec = JpegDecoder::new_with_options(ZCursor::new(jpeg), jpeg_options());
+    dec.decode_headers().map_err(jpeg_error)?;
     let (w, h) = dec
         .dimensions()
         .ok_or_else(|| DecodeError::Jpeg("no frame header".into()))?;
@@ -121,6 +128,17 @@ thread_local! {
 /// usual webcam MJPEG) are decoded with the standard tables. A JPEG without its end marker
 /// (a short transfer) is an error, although the decoder itself would fill the missing rows.
 pub fn decode_mjpeg_into(jpeg: &[u8], out: &mut [u8]) -> Result<(u32, u32), DecodeError> {
+    decode_mjpeg_checked(jpeg, None, out)
+}
+
+/// [`decode_mjpeg_into`], and when `expect` is given, a JPEG of another size is a
+/// [`DecodeError::Dimensions`]. The headers are parsed once for both the check and the
+/// decode.
+fn decode_mjpeg_checked(
+    jpeg: &[u8],
+    expect: Option<(u32, u32)>,
+    out: &mut [u8],
+) -> Result<(u32, u32), DecodeError> {
     if !mjpeg_looks_complete(jpeg) {
         return Err(DecodeError::Jpeg(format!(
             "{} bytes without JPEG start/end markers (truncated?)",
@@ -134,31 +152,44 @@ pub fn decode_mjpeg_into(jpeg: &[u8], out: &mut [u8]) -> Result<(u32, u32), Deco
             buf.extend_from_slice(&jpeg[..2]);
             buf.extend_from_slice(&AVI1_APP0);
             buf.extend_from_slice(&jpeg[2..]);
-            decode_complete_jpeg(&buf, out)
+            decode_complete_jpeg(&buf, expect, out)
         });
     }
-    decode_complete_jpeg(jpeg, out)
+    decode_complete_jpeg(jpeg, expect, out)
 }
 
-fn decode_complete_jpeg(jpeg: &[u8], out: &mut [u8]) -> Result<(u32, u32), DecodeError> {
-    let mut dec = JpegDecoder::new_with_options(jpeg, jpeg_options());
-    dec.decode_headers()
-        .map_err(|e| DecodeError::Jpeg(format!("{e:?}")))?;
+fn decode_complete_jpeg(
+    jpeg: &[u8],
+    expect: Option<(u32, u32)>,
+    out: &mut [u8],
+) -> Result<(u32, u32), DecodeError> {
+    let mut dec = JpegDecoder::new_with_options(ZCursor::new(jpeg), jpeg_options());
+    dec.decode_headers().map_err(jpeg_error)?;
     let (w, h) = dec
         .dimensions()
         .ok_or_else(|| DecodeError::Jpeg("no frame header".into()))?;
+    let dims = (w as u32, h as u32);
+    if let Some((width, height)) = expect {
+        if dims != (width, height) {
+            return Err(DecodeError::Dimensions {
+                width,
+                height,
+                got_w: dims.0,
+                got_h: dims.1,
+            });
+        }
+    }
     let need = w * h * 3;
     if out.len() != need {
         return Err(DecodeError::OutputSize {
-            width: w as u32,
-            height: h as u32,
+            width: dims.0,
+            height: dims.1,
             need,
             got: out.len(),
         });
     }
-    dec.decode_into(out)
-        .map_err(|e| DecodeError::Jpeg(format!("{e:?}")))?;
-    Ok((w as u32, h as u32))
+    dec.decode_into(out).map_err(jpeg_error)?;
+    Ok(dims)
 }
 
 #[inline]
@@ -226,20 +257,7 @@ pub fn decode_frame_into(
 ) -> Result<(), DecodeError> {
     match format {
         PixelFormat::Yuyv => yuyv_to_rgb_into(bytes, width, height, out),
-        PixelFormat::Mjpeg => {
-            // Check the header first so that a wrong-size frame is a dimension error, not
-            // an output-size error about the JPEG's own size.
-            let (w, h) = mjpeg_dimensions(bytes)?;
-            if (w, h) != (width, height) {
-                return Err(DecodeError::Dimensions {
-                    width,
-                    height,
-                    got_w: w,
-                    got_h: h,
-                });
-            }
-            decode_mjpeg_into(bytes, out).map(|_| ())
-        }
+        PixelFormat::Mjpeg => decode_mjpeg_checked(bytes, Some((width, height)), out).map(|_| ()),
     }
 }
 
