@@ -580,3 +580,32 @@ mod tests {
         assert!(v.intensity.is_none());
     }
 }
+
+/// A position-sensitive checksum of a layer's bytes:
+/// `Σ bᵢ·((i mod 65521) + 1) mod 2⁶⁴`. Cheap in NumPy as in Rust, so
+/// `hydraview view --checksum`, the Python example and the tests can
+/// compare what two processes saw without copying frames around.
+pub fn layer_checksum(bytes: &[u8]) -> u64 {
+    let mut sum = 0u64;
+    for chunk in bytes.chunks(65521) {
+        for (i, &b) in chunk.iter().enumerate() {
+            sum = sum.wrapping_add(u64::from(b) * (i as u64 + 1));
+        }
+    }
+    sum
+}
+
+#[cfg(test)]
+mod checksum_tests {
+    use super::layer_checksum;
+
+    #[test]
+    fn checksum_weights_by_position_modulo_65521() {
+        assert_eq!(layer_checksum(&[]), 0);
+        assert_eq!(layer_checksum(&[1, 2, 3]), 1 + 4 + 9);
+        assert_ne!(layer_checksum(&[1, 2]), layer_checksum(&[2, 1]));
+        let mut v = vec![0u8; 65522];
+        v[65521] = 5; // index 65521 has weight (0 + 1)
+        assert_eq!(layer_checksum(&v), 5);
+    }
+}
