@@ -8,5 +8,4 @@ pub mod lidar_args;
 pub mod listen;
 pub mod replay;
 pub mod rig;
-pub mod sim;
 pub mod view;
