@@ -112,6 +112,9 @@ struct Tables {
     timing: Timing,
     resolution: f32,
     channels: [Channel; 32],
+    /// Whether any laser has a horizontal offset (the hot loop skips those
+    /// terms when none has).
+    has_horizontal_offset: bool,
     /// Highest slot used by any channel, plus one.
     slots_used: usize,
 }
@@ -155,6 +158,7 @@ impl Tables {
             model,
             timing,
             resolution: cal.distance_resolution_m as f32,
+            has_horizontal_offset: channels.iter().any(|c| c.horiz_offset != 0.0),
             channels,
             slots_used,
         }
@@ -292,39 +296,101 @@ impl Decoder {
             *off = ((2 * span * slot as u64 * slot_ns + denom / 2) / denom) as u32;
         }
         // Per channel, for this packet: azimuth offset from the block's
-        // azimuth (sweep + laser offset, in [0, 72000)) and firing offset.
-        let mut chan_az = [0u32; 32];
-        let mut chan_ns = [0u64; 32];
+        // azimuth (sweep + laser offset, folded into [0, 36000)) and firing
+        // offset.
+        let mut chan = PacketChannels {
+            az: [0; 32],
+            ns: [0; 32],
+        };
         for (ch, k) in t.channels.iter().enumerate() {
-            chan_az[ch] = slot_offset[k.slot as usize % 48] + k.offset_cdeg;
-            chan_ns[ch] = u64::from(k.slot) * slot_ns;
+            chan.az[ch] = (slot_offset[k.slot as usize % 48] + k.offset_cdeg) % 36000;
+            chan.ns[ch] = u64::from(k.slot) * slot_ns;
         }
-        let trig = &self.trig;
         let return_type = match mode {
             ReturnMode::Last => ReturnType::Last,
             _ => ReturnType::Strongest,
         } as u8;
-        let mut buf = [Point::default(); 32];
+        let start_len = out.len();
+        let spare = &mut out.spare_capacity_mut()[..BLOCKS * 32];
+        let job = Job {
+            t,
+            trig: &self.trig,
+            packet,
+            stamp_ns,
+            chan: &chan,
+            return_type,
+        };
+        // Specialized copies: most sensors have no horizontal offsets and run
+        // single-return, and the hot loop is shorter without those terms.
+        let n = match (pair, t.has_horizontal_offset) {
+            (false, false) => job.fill::<false, false>(spare),
+            (false, true) => job.fill::<false, true>(spare),
+            (true, false) => job.fill::<true, false>(spare),
+            (true, true) => job.fill::<true, true>(spare),
+        };
+        // SAFETY: `reserve(384)` above made room for 384 more points, and
+        // `fill` initialized the first `n` (at most 384) slots past the old
+        // length: it writes slot n before n grows.
+        unsafe { out.set_len(start_len + n) };
+        Ok(info)
+    }
+}
 
+/// Per-packet channel constants.
+struct PacketChannels {
+    /// Azimuth offset from the block's azimuth, hundredths, in `[0, 36000)`.
+    az: [u32; 32],
+    /// Firing offset from the block's start, ns.
+    ns: [u64; 32],
+}
+
+/// Everything the block loop of one packet reads.
+struct Job<'a> {
+    t: &'a Tables,
+    trig: &'a [(f32, f32); 36000],
+    packet: &'a [u8; DATA_PACKET_LEN],
+    stamp_ns: u64,
+    chan: &'a PacketChannels,
+    return_type: u8,
+}
+
+impl Job<'_> {
+    /// Writes the packet's kept points to the front of `spare` (384 slots)
+    /// and returns how many. Every channel is computed and written; the
+    /// count advances only for kept points, which keeps the loop free of
+    /// unpredictable branches.
+    #[inline(always)]
+    fn fill<const DUAL: bool, const HORIZ: bool>(
+        &self,
+        spare: &mut [std::mem::MaybeUninit<Point>],
+    ) -> usize {
+        let Job {
+            t,
+            trig,
+            packet,
+            stamp_ns,
+            chan,
+            return_type,
+        } = *self;
+        let block_ns = u64::from(t.timing.block_ns());
+        // Points written so far; n <= block * 32 + ch < 384 <= spare.len().
+        let mut n = 0usize;
+        let last_slot = spare.len().saturating_sub(1);
         for block in 0..BLOCKS {
             let at = block * BLOCK_LEN;
             let az = u32::from(le16(packet, at + 2));
-            let seq_offset = if pair { block / 2 } else { block } as u64 * block_ns;
-            let base_ns = stamp_ns + seq_offset;
-            let data: &[u8; 96] = match packet[at + 4..at + BLOCK_LEN].try_into() {
-                Ok(d) => d,
-                Err(_) => continue, // unreachable: the slice is 96 bytes
+            let sequence = if DUAL { block / 2 } else { block };
+            let base_ns = stamp_ns + sequence as u64 * block_ns;
+            let Ok(data) = <&[u8; 96]>::try_from(&packet[at + 4..at + BLOCK_LEN]) else {
+                continue; // unreachable: the slice is 96 bytes
             };
-            // Every channel is computed and written; `n` advances only for
-            // kept points, which keeps the loop free of unpredictable branches.
-            let mut n = 0usize;
             for ch in 0..32 {
                 let k = &t.channels[ch];
                 let raw = u16::from_le_bytes([data[ch * 3], data[ch * 3 + 1]]);
-                let distance = raw as f32 * t.resolution + k.dist_correction;
+                let distance = f32::from(raw) * t.resolution + k.dist_correction;
                 // One unsigned compare: raw in [raw_lo, raw_lo + raw_span].
                 let mut keep = u32::from(raw).wrapping_sub(k.raw_lo) <= k.raw_span;
-                let rt = if pair {
+                let rt = if DUAL {
                     match dual_return(packet, block, ch) {
                         Some(rt) => rt as u8,
                         None => {
@@ -335,26 +401,25 @@ impl Decoder {
                 } else {
                     return_type
                 };
-                // Both terms are below 36000 and 72000, so two conditional
-                // subtractions wrap the sum.
-                let mut az_cdeg = az + chan_az[ch];
-                if az_cdeg >= 36000 {
-                    az_cdeg -= 36000;
-                }
+                // Both terms are below 36000: one conditional subtraction wraps.
+                let mut az_cdeg = az + chan.az[ch];
                 if az_cdeg >= 36000 {
                     az_cdeg -= 36000;
                 }
                 let (ca, sa) = trig[(az_cdeg as usize).min(35_999)];
                 let xy = distance * k.cos_el;
-                // Velodyne frame (y forward, x right) turned into ROS (x forward, y left).
-                let xv = xy * sa - k.horiz_offset * ca;
-                let yv = xy * ca + k.horiz_offset * sa;
+                // Velodyne frame (y forward, x right) turned into ROS (x
+                // forward, y left).
+                let (xv, yv) = if HORIZ {
+                    (xy * sa - k.horiz_offset * ca, xy * ca + k.horiz_offset * sa)
+                } else {
+                    (xy * sa, xy * ca)
+                };
                 // The vertical offset moves the beam origin up the axis: the
                 // manuals add it to z alone (ROS's rawdata also tilts it into
                 // the horizontal distance, a few mm apart).
                 let z = distance * k.sin_el + k.vert_offset;
-                // n <= ch < 32, so the mask only tells the compiler.
-                buf[n & 31] = Point {
+                spare[n.min(last_slot)].write(Point {
                     x: yv,
                     y: -xv,
                     z,
@@ -364,13 +429,12 @@ impl Decoder {
                     ring: k.ring,
                     return_type: rt,
                     laser: k.laser,
-                    time_ns: base_ns + chan_ns[ch],
-                };
+                    time_ns: base_ns + chan.ns[ch],
+                });
                 n += usize::from(keep);
             }
-            out.extend_from_slice(&buf[..n]);
         }
-        Ok(info)
+        n
     }
 }
 
