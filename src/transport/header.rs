@@ -168,7 +168,7 @@ impl CameraEntry {
 }
 
 /// User header of `hydraview/fused`: one 360° frame, the cameras clockwise
-/// from the front. 2704 bytes.
+/// from the front. 2688 bytes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("hydraview::FusedHeader")]
 #[repr(C)]

@@ -126,7 +126,7 @@ pub struct Peer {
 }
 
 impl Peer {
-    fn spawn(mut cmd: Command) -> Peer {
+    pub fn spawn(mut cmd: Command) -> Peer {
         cmd.stdout(Stdio::piped()).stderr(Stdio::inherit());
         let mut child = cmd.spawn().expect("spawning the second process");
         let out = child.stdout.take().expect("piped stdout");
