@@ -52,6 +52,11 @@ fn views() -> Vec<Pose> {
         pose([-0.4, 0.3, -0.1], 0.5, [0.03, -0.02]),
         pose([0.3, -0.45, 0.2], 0.5, [-0.03, 0.02]),
         pose([-0.3, -0.35, 1.5], 0.42, [0.0, 0.01]),
+        // Towards the image corners, where distortion is strongest.
+        pose([0.25, 0.25, 0.0], 0.4, [-0.075, -0.05]),
+        pose([-0.25, 0.25, 0.1], 0.4, [-0.075, 0.05]),
+        pose([0.25, -0.25, -0.1], 0.4, [0.075, -0.05]),
+        pose([-0.25, -0.25, 0.0], 0.4, [0.075, 0.05]),
     ]
 }
 
@@ -68,7 +73,6 @@ fn finds_every_fully_visible_board_and_recovers_k() {
     let b = board();
     let lens = truth();
     let style = RenderStyle {
-        samples: 3,
         noise_sigma: 1.0,
         ..RenderStyle::default()
     };
@@ -81,7 +85,6 @@ fn finds_every_fully_visible_board_and_recovers_k() {
             fully_visible(&truth_px, 8.0),
             "test view {v} must show the whole board"
         );
-        let t1 = std::time::Instant::now();
         let img = render(
             &b,
             &lens,
@@ -93,11 +96,8 @@ fn finds_every_fully_visible_board_and_recovers_k() {
                 ..style
             },
         );
-        eprintln!("render {:?}", t1.elapsed());
-        let t1 = std::time::Instant::now();
         let found = find_corners(&img, &b, &DetectOptions::default())
             .unwrap_or_else(|e| panic!("view {v}: board not found: {e}"));
-        eprintln!("detect {:?}", t1.elapsed());
         assert_eq!(found.len(), b.cols * b.rows);
         // Detection may label the board from either end (180° symmetry of
         // an 8×6 board); compare with whichever labelling matches.
@@ -113,7 +113,7 @@ fn finds_every_fully_visible_board_and_recovers_k() {
             .fold(0.0, f64::max);
         let err = direct.min(flipped);
         eprintln!("view {v}: worst corner error {err:.3} px");
-        assert!(err < 0.3, "view {v}: worst corner {err} px off");
+        assert!(err < 0.15, "view {v}: worst corner {err} px off");
         worst_px = worst_px.max(err);
         detected.push(found);
     }

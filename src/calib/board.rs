@@ -55,7 +55,8 @@ impl GrayImage {
 /// How a board image looks.
 #[derive(Clone, Copy, Debug)]
 pub struct RenderStyle {
-    /// Sub-pixel rays per pixel along each axis.
+    /// Sub-pixel rays per pixel along each axis (only pixels that straddle
+    /// an edge are supersampled, so this is cheap).
     pub samples: u32,
     /// Intensity of the dark squares.
     pub dark: u8,
@@ -74,7 +75,7 @@ pub struct RenderStyle {
 impl Default for RenderStyle {
     fn default() -> RenderStyle {
         RenderStyle {
-            samples: 4,
+            samples: 8,
             dark: 30,
             light: 220,
             background: 110,
@@ -168,9 +169,14 @@ pub fn render(
                 let (r00, r10, r01, r11) = (rays[k00], rays[k00 + 1], rays[k01], rays[k01 + 1]);
                 let mut acc = 0.0;
                 for b in 0..n {
-                    let fy = (f64::from(b) + 0.5) / f64::from(n);
                     for a in 0..n {
-                        let fx = (f64::from(a) + 0.5) / f64::from(n);
+                        // A sheared grid: all n² samples have distinct x and
+                        // distinct y, so an edge along a pixel row is
+                        // resolved to 1/n² of a pixel, not 1/n.
+                        let fx =
+                            (f64::from(a) + (f64::from(b) + 0.5) / f64::from(n)) / f64::from(n);
+                        let fy =
+                            (f64::from(b) + (f64::from(a) + 0.5) / f64::from(n)) / f64::from(n);
                         let x = (1.0 - fy) * ((1.0 - fx) * r00.0 + fx * r10.0)
                             + fy * ((1.0 - fx) * r01.0 + fx * r11.0);
                         let y = (1.0 - fy) * ((1.0 - fx) * r00.1 + fx * r10.1)

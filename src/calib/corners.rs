@@ -163,7 +163,9 @@ pub fn find_corners(
         });
     }
     let grid = grow_grid(&candidates, board)?;
-    let light = blur(&raw, 0.7);
+    // Enough smoothing that an edge spans a few pixels, so the gradient
+    // weights locate it to a fraction of a pixel.
+    let grad = Gradients::of(&blur(&raw, 1.0));
     let ordered = orient(&grid, board);
     // Refinement window: under half the local corner spacing, so the
     // window never reaches a neighbouring corner.
@@ -173,7 +175,7 @@ pub fn find_corners(
         .map(|(k, p)| {
             let spacing = nearest_spacing(&ordered, board, k);
             let half = (0.35 * spacing).clamp(2.0, 6.0);
-            refine(&light, *p, half)
+            refine(&grad, *p, half)
         })
         .collect();
     Ok(refined)
@@ -452,34 +454,40 @@ fn nearest_spacing(pts: &[[f64; 2]], board: &BoardSpec, k: usize) -> f64 {
 }
 
 /// Förstner / `cornerSubPix` refinement: the corner `q` minimises
-/// `Σ (gᵢ·(pᵢ − q))²` over pixels `pᵢ` of a Gaussian-weighted window.
-fn refine(img: &Plane, start: [f64; 2], half: f64) -> [f64; 2] {
+/// `Σ wᵢ (gᵢ·(pᵢ − q))²` over the pixels `pᵢ` near it, with gradients `gᵢ`
+/// at whole pixels and a Gaussian weight centred on the current estimate
+/// (so the solution moves smoothly with it; interpolating the image
+/// instead locks estimates onto half pixels).
+fn refine(grad: &Gradients, start: [f64; 2], half: f64) -> [f64; 2] {
     let mut q = start;
-    let steps = (half * 2.0).ceil() as i32;
     let sigma = half * 0.6;
-    for _ in 0..30 {
+    let reach = half.ceil() as i64;
+    for _ in 0..50 {
         let (mut a, mut b, mut c, mut bx, mut by) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for sj in -steps..=steps {
-            for si in -steps..=steps {
-                let ox = f64::from(si) * 0.5;
-                let oy = f64::from(sj) * 0.5;
+        let (qx, qy) = (q[0].round() as i64, q[1].round() as i64);
+        for y in qy - reach..=qy + reach {
+            for x in qx - reach..=qx + reach {
+                if x < 1 || y < 1 || x >= grad.w as i64 - 1 || y >= grad.h as i64 - 1 {
+                    continue;
+                }
+                let (ox, oy) = (x as f64 - q[0], y as f64 - q[1]);
                 if ox.abs() > half || oy.abs() > half {
                     continue;
                 }
-                let (x, y) = (q[0] + ox, q[1] + oy);
-                let gx = 0.5 * (img.sample(x + 1.0, y) - img.sample(x - 1.0, y));
-                let gy = 0.5 * (img.sample(x, y + 1.0) - img.sample(x, y - 1.0));
+                let k = y as usize * grad.w + x as usize;
+                let (gx, gy) = (f64::from(grad.gx[k]), f64::from(grad.gy[k]));
                 let wgt = (-(ox * ox + oy * oy) / (2.0 * sigma * sigma)).exp();
                 let (gxx, gxy, gyy) = (gx * gx * wgt, gx * gy * wgt, gy * gy * wgt);
+                let (px, py) = (x as f64, y as f64);
                 a += gxx;
                 b += gxy;
                 c += gyy;
-                bx += gxx * x + gxy * y;
-                by += gxy * x + gyy * y;
+                bx += gxx * px + gxy * py;
+                by += gxy * px + gyy * py;
             }
         }
         let det = a * c - b * b;
-        if det.abs() < 1e-9 {
+        if !(det.abs() > 1e-9) {
             break;
         }
         let nx = (c * bx - b * by) / det;
@@ -491,9 +499,66 @@ fn refine(img: &Plane, start: [f64; 2], half: f64) -> [f64; 2] {
         }
         let moved = (nx - q[0]).hypot(ny - q[1]);
         q = [nx, ny];
-        if moved < 1e-4 {
+        if moved < 1e-5 {
             break;
         }
     }
     q
+}
+
+/// Central-difference gradients of a smoothed image.
+struct Gradients {
+    w: usize,
+    h: usize,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+}
+
+impl Gradients {
+    fn of(img: &Plane) -> Gradients {
+        let (w, h) = (img.w, img.h);
+        let mut gx = vec![0.0f32; w * h];
+        let mut gy = vec![0.0f32; w * h];
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                gx[y * w + x] = 0.5 * (img.at(x + 1, y) - img.at(x - 1, y));
+                gy[y * w + x] = 0.5 * (img.at(x, y + 1) - img.at(x, y - 1));
+            }
+        }
+        Gradients { w, h, gx, gy }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calib::board::{render, true_corners, RenderStyle};
+    use crate::calib::lens::Lens;
+    use crate::calib::Pose;
+
+    #[test]
+    fn tilted_distorted_board_corners_to_a_tenth_of_a_pixel() {
+        let board = BoardSpec {
+            cols: 5,
+            rows: 4,
+            square_m: 0.02,
+        };
+        let lens = Lens {
+            fx: 400.0,
+            fy: 400.0,
+            cx: 79.3,
+            cy: 60.6,
+            distortion: [-0.18, 0.06, 0.001, -0.0008, 0.0],
+        };
+        let pose = Pose::from_rvec_tvec([0.1, -0.15, 0.2], [-0.04, -0.03, 0.5]);
+        let img = render(&board, &lens, 160, 120, &pose, &RenderStyle::default());
+        let found = find_corners(&img, &board, &DetectOptions::default()).unwrap();
+        let truth = true_corners(&board, &lens, &pose);
+        let mut worst: f64 = 0.0;
+        for (f, t) in found.iter().zip(&truth) {
+            let t = t.unwrap();
+            worst = worst.max((f[0] - t[0]).hypot(f[1] - t[1]));
+        }
+        assert!(worst < 0.1, "worst corner {worst} px");
+    }
 }

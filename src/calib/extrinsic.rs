@@ -132,7 +132,10 @@ pub fn icp(
             let (best, d2) = target
                 .iter()
                 .map(|t| (t, (Vector3::from(*t) - p).norm_squared()))
-                .fold((&target[0], f64::INFINITY), |b, c| if c.1 < b.1 { c } else { b });
+                .fold(
+                    (&target[0], f64::INFINITY),
+                    |b, c| if c.1 < b.1 { c } else { b },
+                );
             if d2 <= max_d2 {
                 from.push(*s);
                 to.push(*best);
@@ -171,7 +174,11 @@ mod tests {
         (0..40)
             .map(|i| {
                 let f = i as f64;
-                [(f * 0.37).sin() * 2.0, (f * 0.91).cos() * 1.5, (f * 0.13) % 1.7]
+                [
+                    (f * 0.37).sin() * 2.0,
+                    (f * 0.91).cos() * 1.5,
+                    (f * 0.13) % 1.7,
+                ]
             })
             .collect()
     }

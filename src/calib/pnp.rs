@@ -247,10 +247,17 @@ mod tests {
         let object: Vec<[f64; 3]> = (0..10)
             .map(|i| {
                 let f = i as f64;
-                [(f * 0.7).sin() * 0.5, (f * 1.3).cos() * 0.4, 2.0 + (f * 0.5) % 1.0]
+                [
+                    (f * 0.7).sin() * 0.5,
+                    (f * 1.3).cos() * 0.4,
+                    2.0 + (f * 0.5) % 1.0,
+                ]
             })
             .collect();
-        check(&object, &Pose::from_rvec_tvec([0.1, -0.2, 0.05], [0.1, 0.05, 0.3]));
+        check(
+            &object,
+            &Pose::from_rvec_tvec([0.1, -0.2, 0.05], [0.1, 0.05, 0.3]),
+        );
     }
 
     #[test]
