@@ -14,6 +14,7 @@ pub mod board;
 pub mod corners;
 pub mod extrinsic;
 pub mod intrinsic;
+pub mod lidar_board;
 pub mod lens;
 pub mod lm;
 pub mod pnp;
