@@ -61,6 +61,24 @@ fn rig() -> Rig {
     }
 }
 
+/// With `HYDRAVIEW_BENCH_MIN=1`, also prints the minimum and median of 300
+/// single runs: on a shared machine the minimum is the run nobody
+/// preempted, closer to the real cost than criterion's mean.
+fn min_median(name: &str, mut f: impl FnMut() -> usize) {
+    if std::env::var_os("HYDRAVIEW_BENCH_MIN").is_none() {
+        return;
+    }
+    let mut t: Vec<std::time::Duration> = (0..300)
+        .map(|_| {
+            let s = std::time::Instant::now();
+            black_box(f());
+            s.elapsed()
+        })
+        .collect();
+    t.sort();
+    eprintln!("{name}: min {:?}, median {:?}", t[0], t[t.len() / 2]);
+}
+
 fn bench_fusion(c: &mut Criterion) {
     let rig = rig();
     let models: Vec<CameraModel> = rig.cameras.iter().map(CameraModel::new).collect();
@@ -77,72 +95,7 @@ fn bench_fusion(c: &mut Criterion) {
     let mut written: Vec<Vec<u32>> = vec![Vec::new(); models.len()];
     let mut cloud: Vec<ColoredPoint> = Vec::with_capacity(64_000);
 
-    let mut group = c.benchmark_group("fusion");
-    group.bench_function("six_views_fill_clear", |b| {
-        b.iter(|| {
-            let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-            let mut n = 0;
-            for (i, v) in views.iter_mut().enumerate() {
-                let opts = FuseOptions::default();
-                n += fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
-                    .expect("fuse")
-                    .new_pixels;
-            }
-            n
-        })
-    });
-    group.bench_function("six_views_tracked_clear", |b| {
-        b.iter(|| {
-            let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-            let mut n = 0;
-            for (i, v) in views.iter_mut().enumerate() {
-                let opts = FuseOptions {
-                    clear: DepthClear::Tracked(&mut written[i]),
-                    cloud: None,
-                };
-                n += fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
-                    .expect("fuse")
-                    .new_pixels;
-            }
-            n
-        })
-    });
-    // Start from a clean buffer so the tracked lists describe it.
-    buf.as_bytes_mut().fill(0);
-    written.iter_mut().for_each(Vec::clear);
-    group.bench_function("six_views_tracked_clear_with_cloud", |b| {
-        b.iter(|| {
-            cloud.clear();
-            let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-            for (i, v) in views.iter_mut().enumerate() {
-                let opts = FuseOptions {
-                    clear: DepthClear::Tracked(&mut written[i]),
-                    cloud: Some(CloudOut {
-                        camera: i as u8,
-                        points: &mut cloud,
-                    }),
-                };
-                fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
-                    .expect("fuse");
-            }
-            cloud.len()
-        })
-    });
-    // The parts, to see where the time goes: Formula 8 over the whole scan
-    // per camera, then projection of what passes it.
     let filters: Vec<AzimuthFilter> = rois.iter().map(AzimuthFilter::new).collect();
-    group.bench_function("six_views_azimuth_filter_only", |b| {
-        b.iter(|| {
-            let mut n = 0usize;
-            for f in &filters {
-                n += black_box(&pts)
-                    .iter()
-                    .filter(|p| f.contains(p.x, p.y))
-                    .count();
-            }
-            n
-        })
-    });
     let per_cam: Vec<Vec<Point>> = filters
         .iter()
         .map(|f| {
@@ -152,42 +105,99 @@ fn bench_fusion(c: &mut Criterion) {
                 .collect()
         })
         .collect();
-    group.bench_function("six_views_project_only", |b| {
-        b.iter(|| {
-            let mut n = 0usize;
-            for (m, cam_pts) in models.iter().zip(&per_cam) {
-                n += black_box(cam_pts)
-                    .iter()
-                    .filter_map(|p| m.project([p.x, p.y, p.z]))
-                    .count();
-            }
-            n
-        })
+
+    let mut group = c.benchmark_group("fusion");
+    let mut case = |name: &str, f: &mut dyn FnMut() -> usize| {
+        min_median(name, &mut *f);
+        group.bench_function(name, |b| b.iter(&mut *f));
+    };
+    case("six_views_fill_clear", &mut || {
+        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
+        let mut n = 0;
+        for (i, v) in views.iter_mut().enumerate() {
+            let opts = FuseOptions::default();
+            n += fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
+                .expect("fuse")
+                .new_pixels;
+        }
+        n
+    });
+    // Start from a clean buffer so the tracked lists describe it.
+    buf.as_bytes_mut().fill(0);
+    case("six_views_tracked_clear", &mut || {
+        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
+        let mut n = 0;
+        for (i, v) in views.iter_mut().enumerate() {
+            let opts = FuseOptions {
+                clear: DepthClear::Tracked(&mut written[i]),
+                cloud: None,
+            };
+            n += fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
+                .expect("fuse")
+                .new_pixels;
+        }
+        n
+    });
+    case("six_views_tracked_clear_with_cloud", &mut || {
+        cloud.clear();
+        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
+        for (i, v) in views.iter_mut().enumerate() {
+            let opts = FuseOptions {
+                clear: DepthClear::Tracked(&mut written[i]),
+                cloud: Some(CloudOut {
+                    camera: i as u8,
+                    points: &mut cloud,
+                }),
+            };
+            fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
+                .expect("fuse");
+        }
+        cloud.len()
     });
     // What the pipeline feeds: each camera's sector of the scan, already
     // cut by the scan assembler, so the ROI test passes almost everything.
-    group.bench_function("six_views_tracked_clear_presectored", |b| {
-        b.iter(|| {
-            let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-            let mut n = 0;
-            for (i, v) in views.iter_mut().enumerate() {
-                let opts = FuseOptions {
-                    clear: DepthClear::Tracked(&mut written[i]),
-                    cloud: None,
-                };
-                n += fuse_camera_with(
-                    &models[i],
-                    &rois[i],
-                    black_box(&per_cam[i]),
-                    frame_time,
-                    v,
-                    opts,
-                )
-                .expect("fuse")
-                .new_pixels;
-            }
-            n
-        })
+    case("six_views_tracked_clear_presectored", &mut || {
+        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
+        let mut n = 0;
+        for (i, v) in views.iter_mut().enumerate() {
+            let opts = FuseOptions {
+                clear: DepthClear::Tracked(&mut written[i]),
+                cloud: None,
+            };
+            n += fuse_camera_with(
+                &models[i],
+                &rois[i],
+                black_box(&per_cam[i]),
+                frame_time,
+                v,
+                opts,
+            )
+            .expect("fuse")
+            .new_pixels;
+        }
+        n
+    });
+    // The parts, to see where the time goes: Formula 8 over the whole scan
+    // per camera, then projection of what passes it.
+    case("six_views_azimuth_filter_only", &mut || {
+        let mut n = 0usize;
+        for f in &filters {
+            n += black_box(&pts)
+                .iter()
+                .filter(|p| f.contains(p.x, p.y))
+                .count();
+        }
+        n
+    });
+    case("six_views_project_only", &mut || {
+        let mut n = 0usize;
+        for (m, cam_pts) in models.iter().zip(&per_cam) {
+            n += black_box(cam_pts)
+                .iter()
+                .filter_map(|p| m.project([p.x, p.y, p.z]))
+                .count();
+        }
+        n
     });
     group.finish();
 }
@@ -211,29 +221,29 @@ fn bench_sync(c: &mut Criterion) {
         t += period;
     }
     let mut scan = 0u64;
-    c.bench_function("sync/six_cameras_per_scan", |b| {
-        b.iter(|| {
-            // One revolution: three frames per camera, then the decision.
-            for _ in 0..3 {
-                for cam in 0..6 {
-                    let f = FrameStamp {
-                        seq,
-                        time_ns: t + cam as u64 * 3 * MS + (seq % 7) * 100_000,
-                    };
-                    sync.push_frame(cam, f).expect("frame");
-                }
-                seq += 1;
-                t += period;
+    let mut one_scan = || {
+        // One revolution: three frames per camera, then the decision.
+        for _ in 0..3 {
+            for cam in 0..6 {
+                let f = FrameStamp {
+                    seq,
+                    time_ns: t + cam as u64 * 3 * MS + (seq % 7) * 100_000,
+                };
+                sync.push_frame(cam, f).expect("frame");
             }
-            scan += 1;
-            let end = t - 5 * MS;
-            let targets: [u64; 6] =
-                std::array::from_fn(|c| end - 100 * MS + (c as u64 * 2 + 1) * 100 * MS / 12);
-            sync.begin_scan(scan, &targets).expect("targets");
-            let s = sync.poll(t).expect("all six decided");
-            black_box(s.decisions.len())
-        })
-    });
+            seq += 1;
+            t += period;
+        }
+        scan += 1;
+        let end = t - 5 * MS;
+        let targets: [u64; 6] =
+            std::array::from_fn(|c| end - 100 * MS + (c as u64 * 2 + 1) * 100 * MS / 12);
+        sync.begin_scan(scan, &targets).expect("targets");
+        let s = sync.poll(t).expect("all six decided");
+        s.decisions.len()
+    };
+    min_median("sync/six_cameras_per_scan", &mut one_scan);
+    c.bench_function("sync/six_cameras_per_scan", |b| b.iter(&mut one_scan));
 }
 
 criterion_group!(benches, bench_fusion, bench_sync);
