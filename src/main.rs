@@ -28,6 +28,8 @@ enum Command {
     Cameras(cli::cameras::Args),
     /// Save N frames of one camera with a CSV of timestamps, sequence numbers and flags.
     Grab(cli::grab::Args),
+    /// Simulate a scene seen by a rig: pcap, camera recordings, true rig and ground truth.
+    Sim(cli::sim::Args),
     /// Subscribe to the fused frames: one line per frame, optional overlay PNGs.
     View(cli::view::Args),
 }
@@ -49,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::Calib(args) => cli::calib::run(args),
         Command::Cameras(args) => cli::cameras::run(args),
         Command::Grab(args) => cli::grab::run(args),
+        Command::Sim(args) => cli::sim::run(args),
         Command::View(args) => cli::view::run(args),
     };
     match result {

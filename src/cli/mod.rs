@@ -8,4 +8,5 @@ pub mod lidar_args;
 pub mod listen;
 pub mod replay;
 pub mod rig;
+pub mod sim;
 pub mod view;

@@ -165,6 +165,36 @@ pub fn true_rig(rig: &Rig, opts: &SimOptions) -> Rig {
     r
 }
 
+/// Scales every camera's image by `s`: sizes, focal lengths and principal
+/// points (pixel centres at integers, so the image edge at −0.5 stays the
+/// edge). Small fixtures and fast tests use it on a full-size rig.
+pub fn scale_images(rig: &mut Rig, s: f64) -> Result<(), SimError> {
+    if !(s.is_finite() && s > 0.0 && s <= 4.0) {
+        return Err(SimError::Options {
+            field: "image_scale",
+            reason: format!("{s} is not in (0, 4]"),
+        });
+    }
+    for c in &mut rig.cameras {
+        let w = (f64::from(c.width) * s).round();
+        let h = (f64::from(c.height) * s).round();
+        if w < 16.0 || h < 16.0 {
+            return Err(SimError::Options {
+                field: "image_scale",
+                reason: format!("{s} makes camera `{}` {w}×{h}, under 16×16", c.name),
+            });
+        }
+        let (sx, sy) = (w / f64::from(c.width), h / f64::from(c.height));
+        c.fx *= sx;
+        c.fy *= sy;
+        c.cx = (c.cx + 0.5) * sx - 0.5;
+        c.cy = (c.cy + 0.5) * sy - 0.5;
+        c.width = w as u32;
+        c.height = h as u32;
+    }
+    Ok(())
+}
+
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SimError + '_ {
     move |source| SimError::Io {
         path: path.to_path_buf(),
