@@ -298,25 +298,22 @@ impl PointsSubscriber {
         };
         let h = sample.header();
         let n = sample.payload().len();
-        check_magic(h.magic, h.version)
-            .and_then(|()| {
-                if h.point_size as usize != std::mem::size_of::<ColoredPoint>()
-                    || h.point_count != n as u64
-                {
-                    Err(FrameError::Points {
-                        found: h.point_size,
-                        count: h.point_count,
-                        actual: n,
-                    })
-                } else {
-                    Ok(())
-                }
+        let checked = check_magic(h.magic, h.version).and_then(|()| {
+            let size_ok = h.point_size as usize == std::mem::size_of::<ColoredPoint>();
+            if size_ok && h.point_count == n as u64 {
+                return Ok(());
+            }
+            Err(FrameError::Points {
+                found: h.point_size,
+                count: h.point_count,
+                actual: n,
             })
-            .map_err(|source| SubscribeError::Frame {
-                service: self.raw.service_name().to_owned(),
-                sequence: h.sequence,
-                source,
-            })?;
+        });
+        checked.map_err(|source| SubscribeError::Frame {
+            service: self.raw.service_name().to_owned(),
+            sequence: h.sequence,
+            source,
+        })?;
         Ok(Some(PointsFrame { sample }))
     }
 }

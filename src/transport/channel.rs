@@ -8,17 +8,13 @@ use bytemuck::Pod;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::{
-    Alignment, AllocationStrategy, BackpressureStrategy, EventId, Node, ServiceName, ZeroCopySend,
+    AllocationStrategy, BackpressureStrategy, EventId, Node, ServiceName, ZeroCopySend,
 };
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use super::cleanup::{open_node, CleanupReport, NodeOptions};
 use super::{IpcService, Qos, TransportError, SAMPLE_SENT_EVENT};
-
-/// Payload alignment of every service: a cache line, what the fused
-/// layout's 64-byte layer offsets assume.
-pub(crate) const PAYLOAD_ALIGN: usize = 64;
 
 /// Notifiers per event service: the publisher, and room for a restarted
 /// one while the dead one is being removed.
@@ -62,17 +58,15 @@ where
             service: service_name.clone(),
             source: Box::new(e),
         })?;
-        let align = Alignment::new(PAYLOAD_ALIGN).ok_or(TransportError::OutOfRange {
-            service: service_name.clone(),
-            what: "payload alignment",
-            value: PAYLOAD_ALIGN,
-            limit: PAYLOAD_ALIGN,
-        })?;
         let service = node
             .service_builder(&sname)
             .publish_subscribe::<[P]>()
             .user_header::<H>()
-            .payload_alignment(align)
+            // No `payload_alignment`: iceoryx2 0.10 pads every *element* of
+            // a slice to it, so 64 on a `[u8]` would map 64× the frame.
+            // The payload follows iceoryx2's header and our 8-aligned user
+            // header, so it starts 8-aligned, enough for the f32/i32 layers
+            // (checked on every loan by the layout's typed views).
             .enable_safe_overflow(true)
             .max_publishers(1)
             .max_subscribers(qos.max_subscribers)
