@@ -259,7 +259,12 @@ impl<'a> LidarSim<'a> {
 
     /// Device ns between two data packets.
     pub fn packet_interval_ns(&self) -> u64 {
-        u64::from(self.opts.model.timing().packet_interval_ns(self.opts.return_mode))
+        u64::from(
+            self.opts
+                .model
+                .timing()
+                .packet_interval_ns(self.opts.return_mode),
+        )
     }
 
     /// True host time of the first firing of packet `index`.
@@ -307,8 +312,7 @@ impl<'a> LidarSim<'a> {
         let last_seq = (sequences - 1) as u64;
         let span = u64::from((seq_az[sequences - 1] + 36000 - seq_az[0]) % 36000);
         let denom = 2 * last_seq.max(1) * block_ns;
-        let slot_offset =
-            |slot: u64| ((2 * span * slot * slot_ns + denom / 2) / denom) as u32;
+        let slot_offset = |slot: u64| ((2 * span * slot * slot_ns + denom / 2) / denom) as u32;
 
         let lasers = self.cal.lasers.len();
         let res = self.cal.distance_resolution_m;
@@ -425,7 +429,12 @@ impl<'a> LidarSim<'a> {
         }
         let cos_i = -(hit.normal[0] * dir[0] + hit.normal[1] * dir[1] + hit.normal[2] * dir[2]);
         let i = f64::from(refl) * (0.5 + 0.5 * cos_i.abs()) + 2.0 * self.rng.normal();
-        (raw as u16, i.round().clamp(1.0, 255.0) as u8, hit.surface, d)
+        (
+            raw as u16,
+            i.round().clamp(1.0, 255.0) as u8,
+            hit.surface,
+            d,
+        )
     }
 
     /// A 512-byte position packet stamped at host time `host_ns`: the
@@ -470,7 +479,10 @@ mod tests {
             assert!((r - 1.0).abs() <= 0.002 + 1e-12, "{r}");
         }
         let rev = m.time_at_deg(m.angle_deg(0.0).rem_euclid(360.0), 0.1);
-        assert!((rev - 0.1).abs() < 0.0003, "one turn in 100 ms ± 0.2 %: {rev}");
+        assert!(
+            (rev - 0.1).abs() < 0.0003,
+            "one turn in 100 ms ± 0.2 %: {rev}"
+        );
     }
 
     #[test]
@@ -532,7 +544,10 @@ mod tests {
             dropped += pts.iter().filter(|p| p.surface == NO_RETURN).count();
         }
         assert!(black_hits > 0, "some returns from the black pillar remain");
-        assert!(dropped > black_hits, "most black returns drop: {dropped} vs {black_hits}");
+        assert!(
+            dropped > black_hits,
+            "most black returns drop: {dropped} vs {black_hits}"
+        );
     }
 
     #[test]

@@ -28,15 +28,15 @@ use velodyne::pcap::{PcapWriteError, PcapWriter};
 use velodyne::position::POSITION_PORT;
 use velodyne::ReturnMode;
 
-use crate::rig::{PixelFormat, Rig};
-use crate::roi::{Roi, DEFAULT_DEPTH_M};
-use crate::toi::swept_deg;
 use self::camera::{CameraOptions, CameraRenderer};
 use self::lidar::{LidarOptions, LidarSim, NO_RETURN};
 use self::raycast::Frozen;
 use self::rng::Rng;
 use self::scene::Scene;
 use self::truth::{SimInfo, TruthFrame, TruthSweep, TruthWriter};
+use crate::rig::{PixelFormat, Rig};
+use crate::roi::{Roi, DEFAULT_DEPTH_M};
+use crate::toi::swept_deg;
 
 /// The sensor's address in the capture (Velodyne's factory default).
 pub const SENSOR_ADDR: SocketAddrV4 = SocketAddrV4::new(Ipv4Addr::new(192, 168, 1, 201), 2368);
@@ -205,23 +205,35 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SimError + '_ {
 fn check(opts: &SimOptions) -> Result<(), SimError> {
     let bad = |field, reason: String| Err(SimError::Options { field, reason });
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0 && opts.duration_s <= 3600.0) {
-        return bad("duration", format!("{} s is not in (0, 3600]", opts.duration_s));
+        return bad(
+            "duration",
+            format!("{} s is not in (0, 3600]", opts.duration_s),
+        );
     }
     let rpm = opts.lidar.rpm;
     if !(60.0..=1500.0).contains(&rpm) {
         return bad("rpm", format!("{rpm} is outside 60..=1500"));
     }
     if !(0.0..0.05).contains(&opts.lidar.speed_jitter) {
-        return bad("speed_jitter", format!("{} not in [0, 0.05)", opts.lidar.speed_jitter));
+        return bad(
+            "speed_jitter",
+            format!("{} not in [0, 0.05)", opts.lidar.speed_jitter),
+        );
     }
     if !(opts.lidar.range_noise_m >= 0.0 && opts.lidar.range_noise_m < 1.0) {
-        return bad("range_noise_m", format!("{} not in [0, 1)", opts.lidar.range_noise_m));
+        return bad(
+            "range_noise_m",
+            format!("{} not in [0, 1)", opts.lidar.range_noise_m),
+        );
     }
     if opts.lidar.device_start_us >= 3_600_000_000 {
         return bad("device_start_us", "must be below one hour".into());
     }
     if !(opts.lidar.drift_ppm.abs() < 1000.0) {
-        return bad("drift_ppm", format!("{} not within ±1000", opts.lidar.drift_ppm));
+        return bad(
+            "drift_ppm",
+            format!("{} not within ±1000", opts.lidar.drift_ppm),
+        );
     }
     if !(0.0..1.0).contains(&opts.camera.drop_probability) {
         return bad(

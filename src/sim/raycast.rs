@@ -5,8 +5,8 @@
 //! per pixel. Everything is f64 and pure.
 
 use super::scene::{
-    Scene, Shape, Surface, Texture, CEILING, FIRST_OBJECT, FLOOR, WALL_BACK, WALL_FRONT,
-    WALL_LEFT, WALL_RIGHT,
+    Scene, Shape, Surface, Texture, CEILING, FIRST_OBJECT, FLOOR, WALL_BACK, WALL_FRONT, WALL_LEFT,
+    WALL_RIGHT,
 };
 
 /// A 3-vector, metres or a direction.
@@ -37,8 +37,15 @@ pub struct Hit {
 
 #[derive(Clone, Copy, Debug)]
 enum Prim {
-    Aabb { min: Vec3, max: Vec3 },
-    Cylinder { base: Vec3, radius: f64, height: f64 },
+    Aabb {
+        min: Vec3,
+        max: Vec3,
+    },
+    Cylinder {
+        base: Vec3,
+        radius: f64,
+        height: f64,
+    },
 }
 
 /// A scene with every object at its position at one instant.
@@ -295,7 +302,10 @@ mod tests {
         // Towards the axis of the right pillar (radius 0.4 at (-1, -5)).
         let d = unit([-1.0, -5.0, 0.0]);
         let h = f.cast([0.0, 0.0, 1.0], d).unwrap();
-        assert_eq!(scene.surface_names()[usize::from(h.surface)], "pillar_right");
+        assert_eq!(
+            scene.surface_names()[usize::from(h.surface)],
+            "pillar_right"
+        );
         assert!((h.distance - (26f64.sqrt() - 0.4)).abs() < 1e-9);
         // Down: the floor, which is a checkerboard.
         let h = f.cast([0.3, 0.3, 1.0], [0.0, 0.0, -1.0]).unwrap();

@@ -442,7 +442,9 @@ mod tests {
     fn bad_values_name_their_field() {
         let text = DEFAULT_HALL.replacen("radius_m = 0.4", "radius_m = -1.0", 1);
         assert_ne!(text, DEFAULT_HALL, "the hall has a 0.4 m cylinder");
-        let err = Scene::from_toml_str(&text, "t.toml").unwrap_err().to_string();
+        let err = Scene::from_toml_str(&text, "t.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("radius_m") && err.contains("t.toml"), "{err}");
         let text = DEFAULT_HALL.replacen(
             "lidar_position_m = [0.0, 0.0, 1.8]",
@@ -450,7 +452,9 @@ mod tests {
             1,
         );
         assert_ne!(text, DEFAULT_HALL);
-        let err = Scene::from_toml_str(&text, "t.toml").unwrap_err().to_string();
+        let err = Scene::from_toml_str(&text, "t.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("lidar_position_m"), "{err}");
         let err = Scene::from_toml_str("name = 3", "t.toml").unwrap_err();
         assert!(matches!(err, SceneError::Toml { .. }));
