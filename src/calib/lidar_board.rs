@@ -46,7 +46,9 @@ impl Region {
         if v.len() != 6 || v.iter().any(|x| !x.is_finite()) {
             return Err(CalibError::Input {
                 what: "region",
-                reason: format!("`{text}`: expected six finite numbers xmin,xmax,ymin,ymax,zmin,zmax"),
+                reason: format!(
+                    "`{text}`: expected six finite numbers xmin,xmax,ymin,ymax,zmin,zmax"
+                ),
             });
         }
         let r = Region {
@@ -94,7 +96,10 @@ fn plane_fit(pts: &[Vector3<f64>]) -> (Vector3<f64>, Vector3<f64>) {
         .eigenvalues
         .iter()
         .enumerate()
-        .fold((0, f64::INFINITY), |b, (i, &v)| if v < b.1 { (i, v) } else { b });
+        .fold(
+            (0, f64::INFINITY),
+            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
+        );
     (c, eig.eigenvectors.column(k).into_owned())
 }
 
@@ -131,13 +136,20 @@ pub fn fit_board(
         (state % n as u64) as usize
     };
     for _ in 0..300 {
-        let (a, b, c) = (sel[next(sel.len())].0, sel[next(sel.len())].0, sel[next(sel.len())].0);
+        let (a, b, c) = (
+            sel[next(sel.len())].0,
+            sel[next(sel.len())].0,
+            sel[next(sel.len())].0,
+        );
         let n = (b - a).cross(&(c - a));
         if n.norm() < 1e-9 {
             continue;
         }
         let n = n.normalize();
-        let count = sel.iter().filter(|(p, _)| (p - a).dot(&n).abs() < inlier_m).count();
+        let count = sel
+            .iter()
+            .filter(|(p, _)| (p - a).dot(&n).abs() < inlier_m)
+            .count();
         if best.as_ref().is_none_or(|b| count > b.0) {
             best = Some((count, a, n));
         }
@@ -148,8 +160,11 @@ pub fn fit_board(
             reason: "all points in the region are collinear".into(),
         });
     };
-    let mut on: Vec<(Vector3<f64>, u8)> =
-        sel.iter().filter(|(p, _)| (p - a).dot(&n).abs() < inlier_m).copied().collect();
+    let mut on: Vec<(Vector3<f64>, u8)> = sel
+        .iter()
+        .filter(|(p, _)| (p - a).dot(&n).abs() < inlier_m)
+        .copied()
+        .collect();
     let (mut centre, mut normal) = plane_fit(&on.iter().map(|x| x.0).collect::<Vec<_>>());
     // One re-selection with the least-squares plane.
     on = sel
@@ -168,7 +183,10 @@ pub fn fit_board(
     if normal.dot(&centre) > 0.0 {
         normal = -normal;
     }
-    let plane_rms_m = (on.iter().map(|(p, _)| (p - centre).dot(&normal).powi(2)).sum::<f64>()
+    let plane_rms_m = (on
+        .iter()
+        .map(|(p, _)| (p - centre).dot(&normal).powi(2))
+        .sum::<f64>()
         / on.len() as f64)
         .sqrt();
     // In-plane axes: u horizontal, v up the board.
@@ -183,7 +201,8 @@ pub fn fit_board(
     let v = normal.cross(&u);
     let to2 = |p: &Vector3<f64>| Vector2::new((p - centre).dot(&u), (p - centre).dot(&v));
     // Ring ends, projected onto the plane.
-    let mut rings: std::collections::BTreeMap<u8, (Vector2<f64>, Vector2<f64>)> = Default::default();
+    let mut rings: std::collections::BTreeMap<u8, (Vector2<f64>, Vector2<f64>)> =
+        Default::default();
     for (p, ring) in &on {
         let q = to2(p);
         let e = rings.entry(*ring).or_insert((q, q));
@@ -211,7 +230,10 @@ pub fn fit_board(
     for step in 0..180 {
         let th = (step as f64 * 0.5).to_radians();
         let (s, c) = th.sin_cos();
-        let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+        let (mut lo, mut hi) = (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        );
         for q in &edges {
             let r = Vector2::new(c * q.x + s * q.y, -s * q.x + c * q.y);
             lo = lo.inf(&r);
@@ -220,7 +242,11 @@ pub fn fit_board(
         let area = (hi.x - lo.x) * (hi.y - lo.y);
         if area < start.0 {
             let mid = (lo + hi) / 2.0;
-            start = (area, th, Vector2::new(c * mid.x - s * mid.y, s * mid.x + c * mid.y));
+            start = (
+                area,
+                th,
+                Vector2::new(c * mid.x - s * mid.y, s * mid.x + c * mid.y),
+            );
         }
     }
     // Refine angle and centre for both assignments of width and height.
@@ -312,7 +338,9 @@ mod tests {
         let mut out = Vec::new();
         let mut state: u64 = 7;
         let mut noise = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * noise_m
         };
         for ring in 0..16u8 {
@@ -375,7 +403,11 @@ mod tests {
                 .iter()
                 .map(|f| (Vector3::from(*f) - t).norm())
                 .fold(f64::INFINITY, f64::min);
-            assert!(d < 0.02, "corner {t:?} is {d} m from the fit {:?}", fit.corners);
+            assert!(
+                d < 0.02,
+                "corner {t:?} is {d} m from the fit {:?}",
+                fit.corners
+            );
         }
         assert!(fit.plane_rms_m < 0.01 && fit.inliers > 100, "{fit:?}");
     }

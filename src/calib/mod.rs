@@ -12,10 +12,11 @@
 
 pub mod board;
 pub mod corners;
+pub mod edge_score;
 pub mod extrinsic;
 pub mod intrinsic;
-pub mod lidar_board;
 pub mod lens;
+pub mod lidar_board;
 pub mod lm;
 pub mod pnp;
 pub mod zhang;
