@@ -3,8 +3,11 @@
 //! MJPEG goes through `zune-jpeg` (pure Rust, SIMD), whose `decode_into` writes the RGB
 //! pixels into the given slice, so there is no intermediate image. YUYV → RGB is done by
 //! hand with BT.601 limited-range integer arithmetic, the convention of UVC webcams.
+//!
+//! The crate stays on zune-jpeg 0.4.21: on this project's 640×480 4:2:2 frames it decodes
+//! 15–20 % faster than every 0.5 release tried (0.5.0, 0.5.8, 0.5.15, 0.5.16-rc3), whose
+//! Huffman decoding is slower (docs/camera.md, "Decode speed").
 
-use zune_jpeg::zune_core::bytestream::ZCursor;
 use zune_jpeg::zune_core::colorspace::ColorSpace;
 use zune_jpeg::zune_core::options::DecoderOptions;
 use zune_jpeg::JpegDecoder;
@@ -67,8 +70,8 @@ fn jpeg_options() -> DecoderOptions {
     // Strict mode turns truncated or garbled entropy data into an error instead of a
     // silently grey lower half, which is how a bad USB transfer usually looks. It costs
     // nothing measurable: it only changes what happens on a marker or bit error.
-    // The SIMD paths (AVX2 IDCT, upsampling, colour conversion) are on by default and
-    // chosen at run time, so no target-cpu flag is needed.
+    // The SIMD paths (AVX2 IDCT and colour conversion) are on by default and chosen at run
+    // time; `target-cpu=native` gained only about 2 %, so no build flag is needed.
     DecoderOptions::default()
         .jpeg_set_out_colorspace(ColorSpace::RGB)
         .set_strict_mode(true)
@@ -80,7 +83,7 @@ fn jpeg_error(e: impl std::fmt::Debug) -> DecodeError {
 
 /// The (width, height) in a JPEG's header, without decoding the image.
 pub fn mjpeg_dimensions(jpeg: &[u8]) -> Result<(u32, u32), DecodeError> {
-    let mut dec = JpegDecoder::new_with_options(ZCursor::new(jpeg), jpeg_options());
+    let mut dec = JpegDecoder::new_with_options(jpeg, jpeg_options());
     dec.decode_headers().map_err(jpeg_error)?;
     let (w, h) = dec
         .dimensions()
@@ -163,7 +166,7 @@ fn decode_complete_jpeg(
     expect: Option<(u32, u32)>,
     out: &mut [u8],
 ) -> Result<(u32, u32), DecodeError> {
-    let mut dec = JpegDecoder::new_with_options(ZCursor::new(jpeg), jpeg_options());
+    let mut dec = JpegDecoder::new_with_options(jpeg, jpeg_options());
     dec.decode_headers().map_err(jpeg_error)?;
     let (w, h) = dec
         .dimensions()
