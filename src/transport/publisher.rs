@@ -266,8 +266,9 @@ impl PointsPublisherBuilder {
         self
     }
 
-    /// The most points one scan may publish (default 131 072: a VLP-16
-    /// scan is ~29 000 points, each inside up to two cameras).
+    /// The most points one scan may publish (default 65 536: a VLP-16
+    /// scan is ~29 000 points, those inside two overlapping cameras count
+    /// twice, and the cameras see well under half the sphere).
     pub fn max_points(mut self, n: usize) -> Self {
         self.max_points = n;
         self
@@ -299,7 +300,7 @@ impl PointsPublisher {
     pub fn builder() -> PointsPublisherBuilder {
         PointsPublisherBuilder {
             prefix: DEFAULT_PREFIX.to_owned(),
-            max_points: 131_072,
+            max_points: 65_536,
             qos: Qos::POINTS,
             node: NodeOptions::named("hydraview-points"),
         }

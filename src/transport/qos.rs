@@ -38,13 +38,13 @@ impl Qos {
         max_nodes: 8,
     };
 
-    /// Defaults for `points` (under 1 MB a scan): room for more readers
-    /// and a sample that can be held while the next arrives.
+    /// Defaults for `points` (2 MiB samples): room for more readers, each
+    /// still given only the newest cloud.
     pub const POINTS: Qos = Qos {
         max_subscribers: 8,
-        subscriber_buffer: 2,
-        subscriber_borrowed: 2,
-        history: 1,
+        subscriber_buffer: 1,
+        subscriber_borrowed: 1,
+        history: 0,
         max_loans: 1,
         max_nodes: 16,
     };
