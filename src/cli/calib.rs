@@ -30,12 +30,21 @@ enum CalibCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Camera intrinsics and distortion from checkerboard images.
+    Intrinsics(super::calib_intrinsics::Args),
+    /// LiDAR→camera extrinsic from board corners (3D–3D or PnP).
+    Extrinsics(super::calib_extrinsics::Args),
+    /// Draw LiDAR points into recorded frames; print the edge-alignment score.
+    Check(super::calib_check::Args),
 }
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         CalibCommand::Project { rig, points, out } => project(&rig, &points, &out),
+        CalibCommand::Intrinsics(a) => super::calib_intrinsics::run(a),
+        CalibCommand::Extrinsics(a) => super::calib_extrinsics::run(a),
+        CalibCommand::Check(a) => super::calib_check::run(a),
     }
 }
 
