@@ -229,7 +229,7 @@ fn check(opts: &SimOptions) -> Result<(), SimError> {
     if opts.lidar.device_start_us >= 3_600_000_000 {
         return bad("device_start_us", "must be below one hour".into());
     }
-    if !(opts.lidar.drift_ppm.abs() < 1000.0) {
+    if opts.lidar.drift_ppm.is_nan() || opts.lidar.drift_ppm.abs() >= 1000.0 {
         return bad(
             "drift_ppm",
             format!("{} not within ±1000", opts.lidar.drift_ppm),
@@ -348,6 +348,9 @@ pub fn generate(
     Ok(summary)
 }
 
+/// A camera's name and its thread's result (`None`: the thread panicked).
+type CameraOutcome = (String, Option<Result<Vec<TruthFrame>, SimError>>);
+
 /// Every camera rendered and recorded, on scoped threads (one per camera,
 /// at most as many at once as the machine has cores).
 fn render_cameras(
@@ -360,22 +363,21 @@ fn render_cameras(
     let mut all = Vec::new();
     let indexed: Vec<(usize, &crate::rig::Camera)> = rig.cameras.iter().enumerate().collect();
     for chunk in indexed.chunks(workers) {
-        let results: Vec<(String, Option<Result<Vec<TruthFrame>, SimError>>)> =
-            std::thread::scope(|s| {
-                let handles: Vec<_> = chunk
-                    .iter()
-                    .map(|&(i, cam)| {
-                        (
-                            cam.name.clone(),
-                            s.spawn(move || record_camera(scene, i, cam, opts, out)),
-                        )
-                    })
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|(name, h)| (name, h.join().ok()))
-                    .collect()
-            });
+        let results: Vec<CameraOutcome> = std::thread::scope(|s| {
+            let handles: Vec<_> = chunk
+                .iter()
+                .map(|&(i, cam)| {
+                    (
+                        cam.name.clone(),
+                        s.spawn(move || record_camera(scene, i, cam, opts, out)),
+                    )
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|(name, h)| (name, h.join().ok()))
+                .collect()
+        });
         for (camera, r) in results {
             all.extend(r.ok_or(SimError::Panicked { camera })??);
         }
