@@ -30,6 +30,10 @@ pub struct Args {
     /// Camera name written into both outputs.
     #[arg(long, default_value = "camera")]
     pub name: String,
+    /// V4L2 device written into the camera entry (prefer the stable
+    /// `/dev/v4l/by-path/...` link).
+    #[arg(long, default_value = "/dev/video0")]
+    pub device: String,
     /// Also write the result into this rig file's camera `--name`.
     #[arg(long)]
     pub rig: Option<PathBuf>,
@@ -140,7 +144,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     println!("distortion k1 k2 p1 p2 k3 = {:?}", l.distortion);
 
-    let camera = l.camera(&args.name, width, height);
+    let mut camera = l.camera(&args.name, width, height);
+    camera.device = args.device.clone();
     let rig = Rig {
         lidar: LidarConfig {
             model: "auto".into(),
