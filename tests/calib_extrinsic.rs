@@ -32,7 +32,10 @@ struct Noise(u64);
 impl Noise {
     fn next(&mut self) -> f64 {
         let mut u = || {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
         };
         let (a, b) = (u(), u());
@@ -79,7 +82,10 @@ fn lidar_corners() -> Vec<[f64; 3]> {
 fn check(what: &str, got: &Pose, want: &Pose) {
     let rot = got.rotation_error_deg(want);
     let trans = (got.translation - want.translation).norm();
-    eprintln!("{what}: rotation off {rot:.4}°, translation off {:.2} mm", trans * 1e3);
+    eprintln!(
+        "{what}: rotation off {rot:.4}°, translation off {:.2} mm",
+        trans * 1e3
+    );
     assert!(rot < 0.2, "{what}: rotation {rot}° off");
     assert!(trans < 0.01, "{what}: translation {trans} m off");
 }

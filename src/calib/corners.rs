@@ -390,12 +390,15 @@ fn grow_from(candidates: &[[f64; 2]], seed: usize) -> Option<HashMap<(i32, i32),
     )
 }
 
+/// A map from board (column, row) to lattice (i, j).
+type Labelling = Box<dyn Fn(i32, i32) -> (i32, i32)>;
+
 /// Maps the lattice onto the board's (column, row) order.
 fn orient(grid: &HashMap<(i32, i32), [f64; 2]>, board: &BoardSpec) -> Vec<[f64; 2]> {
     let (ni, nj) = extent(grid);
     let (cols, rows) = (board.cols as i32, board.rows as i32);
     // Candidate labellings: (c, r) → (i, j).
-    let mut options: Vec<Box<dyn Fn(i32, i32) -> (i32, i32)>> = Vec::new();
+    let mut options: Vec<Labelling> = Vec::new();
     let (ni, nj) = (ni as i32, nj as i32);
     if ni == cols && nj == rows {
         options.push(Box::new(|c, r| (c, r)));
@@ -487,7 +490,7 @@ fn refine(grad: &Gradients, start: [f64; 2], half: f64) -> [f64; 2] {
             }
         }
         let det = a * c - b * b;
-        if !(det.abs() > 1e-9) {
+        if det.is_nan() || det.abs() <= 1e-9 {
             break;
         }
         let nx = (c * bx - b * by) / det;

@@ -60,7 +60,7 @@ pub fn edge_map(img: &GrayImage) -> Vec<f32> {
 pub fn edge_alignment_score(img: &GrayImage, edges: &[f32], pixels: &[(f64, f64)]) -> Option<f64> {
     let (w, h) = (img.width as usize, img.height as usize);
     let mean = edges.iter().map(|&e| f64::from(e)).sum::<f64>() / edges.len().max(1) as f64;
-    if !(mean > 0.0) {
+    if mean.is_nan() || mean <= 0.0 {
         return None;
     }
     let mut sum = 0.0;

@@ -38,7 +38,7 @@ pub fn kabsch(from: &[[f64; 3]], to: &[[f64; 3]]) -> Result<Pose, CalibError> {
     let sv = cov.svd(false, false).singular_values;
     let mut s: Vec<f64> = sv.iter().copied().collect();
     s.sort_by(|a, b| b.total_cmp(a));
-    if !(s[0] > 0.0) || s[1] <= 1e-9 * s[0] {
+    if s[0].is_nan() || s[0] <= 0.0 || s[1] <= 1e-9 * s[0] {
         return Err(CalibError::Degenerate {
             what: "Kabsch",
             reason: format!("the points are collinear or coincide (singular values {s:?})"),

@@ -122,7 +122,7 @@ fn linear_pose(object: &[[f64; 3]], normalized: &[[f64; 2]]) -> Result<Pose, Cal
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
     let (l0, l2) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[2]]);
-    if !(l0 > 0.0) || eig.eigenvalues[order[1]] <= 1e-12 * l0 {
+    if l0.is_nan() || l0 <= 0.0 || eig.eigenvalues[order[1]] <= 1e-12 * l0 {
         return Err(CalibError::Degenerate {
             what: "PnP",
             reason: "the 3D points are collinear or coincide".into(),
