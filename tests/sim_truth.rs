@@ -321,6 +321,14 @@ fn projected_points_away_from_edges_land_on_their_own_colour() {
             rec.read_frame(index, &mut jpeg).unwrap();
             rgb.resize((cam.width * cam.height * 3) as usize, 0);
             camera::decode_mjpeg_into(&jpeg, &mut rgb).unwrap();
+            // HV_SIM_PNG=DIR saves the frames looked at, to see them.
+            if let Some(dir) = std::env::var_os("HV_SIM_PNG") {
+                let img =
+                    hydraview::overlay::RgbImage::from_raw(cam.width, cam.height, rgb.clone())
+                        .unwrap();
+                let path = Path::new(&dir).join(format!("rev{rev}_{}.png", cam.name));
+                hydraview::overlay::write_png(&path, &img).unwrap();
+            }
             let model = CameraModel::new(cam);
             let roi = Roi::of_camera(cam, DEFAULT_DEPTH_M);
             let renderer = CameraRenderer::new(cam);
