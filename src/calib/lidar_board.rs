@@ -265,6 +265,20 @@ pub fn fit_board(
     let Some((cost, p, w, h)) = best_fit else {
         unreachable!("two candidates were tried")
     };
+    let edge_rms_m = (cost / edges.len() as f64).sqrt();
+    // A plane that is not the board (a wall, the ground) leaves ring ends
+    // far from any board-sized rectangle.
+    if edge_rms_m > 0.1 * w.min(h) {
+        return Err(CalibError::Degenerate {
+            what: "board edges",
+            reason: format!(
+                "the plane's {} ring ends are {:.0} mm RMS from a {w} × {h} m rectangle; \
+                 tighten the region around the board",
+                edges.len(),
+                edge_rms_m * 1e3
+            ),
+        });
+    }
     let (s, c) = p[0].sin_cos();
     let ax = Vector2::new(c, s);
     let ay = Vector2::new(-s, c);
@@ -281,7 +295,7 @@ pub fn fit_board(
         inliers: on.len(),
         plane_rms_m,
         edge_points: edges.len(),
-        edge_rms_m: (cost / edges.len() as f64).sqrt(),
+        edge_rms_m,
     })
 }
 
