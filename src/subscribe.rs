@@ -11,7 +11,7 @@
 //!     let front = frame.layers(0)?;
 //!     println!("scan {} front {}×{}", frame.header().scan_seq, front.width, front.height);
 //! }
-//! # Ok::<(), hydraview::subscribe::SubscribeError>(())
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
 //! Every received header is checked against its payload before it is
