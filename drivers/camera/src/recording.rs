@@ -183,12 +183,24 @@ impl Recording {
         let dir = dir.into();
         let path = dir.join(INDEX_FILE);
         let file = File::open(&path).map_err(io_err(&path))?;
+        Self::from_index(dir, BufReader::new(file))
+    }
+
+    /// Parse an index already opened (or held in memory) as if it were `dir`'s
+    /// `frames.csv`; frame paths and error messages name `dir`. The index is
+    /// untrusted input, so this is the entry point the fuzzer drives.
+    pub fn from_index(
+        dir: impl Into<PathBuf>,
+        index: impl BufRead,
+    ) -> Result<Self, RecordingError> {
+        let dir = dir.into();
+        let path = dir.join(INDEX_FILE);
         let perr = |line: usize, what: String| RecordingError::Parse {
             path: path.clone(),
             line,
             what,
         };
-        let mut lines = BufReader::new(file).lines();
+        let mut lines = index.lines();
         let first = lines
             .next()
             .transpose()
@@ -306,5 +318,30 @@ impl Recording {
             });
         }
         Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn from_index_reads_an_in_memory_index_and_names_the_bad_field() {
+        let good = "# hydraview-frames v1 format=MJPG width=640 height=480\n\
+            seq,driver_seq,time_ns,driver_ts_ns,flags,arrival_ns,dropped_before,basis,file,bytes\n\
+            0,1042,81234567890123,81234562890123,0x00012002,81234601234567,0,monotonic,000000.jpg,48213\n";
+        let rec = Recording::from_index("/rec/front", good.as_bytes()).unwrap();
+        assert_eq!((rec.width, rec.height, rec.frames.len()), (640, 480, 1));
+        assert_eq!(rec.frames[0].meta.driver_seq, 1042);
+        assert_eq!(rec.frames[0].path, PathBuf::from("/rec/front/000000.jpg"));
+
+        let bad = good.replace(",48213", ",4x");
+        match Recording::from_index("/rec/front", bad.as_bytes()) {
+            Err(RecordingError::Parse { line, what, .. }) => {
+                assert_eq!(line, 3);
+                assert!(what.contains("bytes"), "{what}");
+            }
+            other => panic!("expected a parse error, got {other:?}"),
+        }
     }
 }
