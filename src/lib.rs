@@ -6,6 +6,7 @@
 
 pub mod calib;
 pub mod fusion;
+pub mod notify;
 pub mod overlay;
 pub mod projection;
 pub mod rig;
