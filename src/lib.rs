@@ -5,6 +5,7 @@
 //! `../shared/DESIGN.md` for the architecture.
 
 pub mod calib;
+pub mod config;
 pub mod fusion;
 pub mod notify;
 pub mod overlay;

@@ -1,0 +1,526 @@
+//! The config file's TOML shape and its conversion into a checked
+//! [`DaemonConfig`]. Sections are flat structs of optional keys so that the
+//! checks below, not serde, decide which keys go with which `source` and can
+//! say so in words.
+
+use std::net::{IpAddr, SocketAddr};
+use std::num::NonZeroUsize;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use super::{
+    CameraInput, ConfigError, DaemonConfig, LidarInput, Pace, RigSource, SyncThreshold,
+    TransportConfig, WatchdogConfig, Workers, DEFAULT_RECV_BUFFER_BYTES, VELODYNE_DATA_PORT,
+};
+use crate::rig::Rig;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct ConfigFile {
+    rig: Option<String>,
+    lidar: Option<toml::Value>,
+    camera: Option<toml::Value>,
+    #[serde(default)]
+    lidar_input: LidarInputSection,
+    #[serde(default)]
+    camera_input: CameraInputSection,
+    #[serde(default)]
+    transport: TransportSection,
+    #[serde(default)]
+    sync: SyncSection,
+    #[serde(default)]
+    pipeline: PipelineSection,
+    #[serde(default)]
+    record: RecordSection,
+    #[serde(default)]
+    logging: LoggingSection,
+    #[serde(default)]
+    watchdog: WatchdogSection,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LidarInputSection {
+    source: Option<String>,
+    bind: Option<String>,
+    port: Option<i64>,
+    sensor: Option<String>,
+    recv_buffer_bytes: Option<i64>,
+    path: Option<String>,
+    pace: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraInputSection {
+    source: Option<String>,
+    dir: Option<String>,
+    pace: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TransportSection {
+    prefix: Option<String>,
+    max_subscribers: Option<i64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SyncSection {
+    threshold: Option<String>,
+    threshold_ms: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PipelineSection {
+    workers: Option<toml::Value>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RecordSection {
+    dir: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LoggingSection {
+    summary_period_s: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WatchdogSection {
+    ready_timeout_s: Option<f64>,
+    stall_timeout_s: Option<f64>,
+}
+
+/// Longest service-name prefix: iceoryx2 names are at most 255 bytes and
+/// the daemon appends suffixes such as `/view/front_right/event`.
+const MAX_PREFIX_LEN: usize = 200;
+
+/// Most subscribers per service. Each one adds its buffer of multi-MB
+/// samples to the preallocated shared memory, so the cap keeps a typo from
+/// asking for gigabytes.
+const MAX_SUBSCRIBERS: i64 = 32;
+
+/// Most fusion workers: more than the six cameras plus the points cloud is
+/// never useful.
+const MAX_WORKERS: i64 = 64;
+
+/// Collects errors with the file's path attached.
+struct Ctx<'a> {
+    path: &'a Path,
+    dir: PathBuf,
+}
+
+impl Ctx<'_> {
+    fn err(&self, field: &str, reason: impl Into<String>) -> ConfigError {
+        ConfigError::Field {
+            path: self.path.to_path_buf(),
+            field: field.to_string(),
+            reason: reason.into(),
+        }
+    }
+
+    fn resolve(&self, p: &str) -> PathBuf {
+        let p = Path::new(p);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.dir.join(p)
+        }
+    }
+
+    fn existing_file(&self, field: &str, p: &str) -> Result<PathBuf, ConfigError> {
+        let resolved = self.resolve(p);
+        if !resolved.is_file() {
+            return Err(self.err(
+                field,
+                format!(
+                    "no such file {} (relative paths start at the config file's directory)",
+                    resolved.display()
+                ),
+            ));
+        }
+        Ok(resolved)
+    }
+
+    fn existing_dir(&self, field: &str, p: &str) -> Result<PathBuf, ConfigError> {
+        let resolved = self.resolve(p);
+        if !resolved.is_dir() {
+            return Err(self.err(
+                field,
+                format!(
+                    "no such directory {} (relative paths start at the config file's directory)",
+                    resolved.display()
+                ),
+            ));
+        }
+        Ok(resolved)
+    }
+
+    fn pace(&self, field: &str, v: Option<&str>) -> Result<Pace, ConfigError> {
+        match v {
+            None | Some("realtime") => Ok(Pace::RealTime),
+            Some("fast") => Ok(Pace::AsFastAsPossible),
+            Some(other) => Err(self.err(
+                field,
+                format!("`{other}` is not a pace; use \"realtime\" or \"fast\""),
+            )),
+        }
+    }
+
+    fn seconds(
+        &self,
+        field: &str,
+        v: Option<f64>,
+        default: f64,
+        max: f64,
+    ) -> Result<Duration, ConfigError> {
+        let s = v.unwrap_or(default);
+        if !(s.is_finite() && s > 0.0 && s <= max) {
+            return Err(self.err(field, format!("must be in (0, {max}] seconds, got {s}")));
+        }
+        // The range check above keeps the conversion in bounds.
+        Duration::try_from_secs_f64(s).map_err(|e| self.err(field, e.to_string()))
+    }
+}
+
+/// Keys of one source that must not appear with another source.
+fn reject_keys(
+    ctx: &Ctx,
+    section: &str,
+    source: &str,
+    keys: &[(&str, bool)],
+) -> Result<(), ConfigError> {
+    for (key, present) in keys {
+        if *present {
+            return Err(ctx.err(
+                &format!("{section}.{key}"),
+                format!("not used with source = \"{source}\""),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl ConfigFile {
+    pub(super) fn into_config(self, path: &Path) -> Result<DaemonConfig, ConfigError> {
+        let dir = path
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        let ctx = Ctx { path, dir };
+        let (rig, rig_source) = self.rig(&ctx)?;
+        let lidar = lidar_input(&ctx, self.lidar_input)?;
+        let cameras = camera_input(&ctx, self.camera_input, &rig)?;
+        let transport = transport(&ctx, self.transport)?;
+        let sync = sync(&ctx, self.sync)?;
+        let workers = workers(&ctx, self.pipeline.workers)?;
+        let record_dir = match self.record.dir.as_deref() {
+            None => None,
+            Some("") => {
+                return Err(ctx.err("record.dir", "empty; leave the key out to record nothing"))
+            }
+            Some(d) => Some(ctx.resolve(d)),
+        };
+        let summary_period = ctx.seconds(
+            "logging.summary_period_s",
+            self.logging.summary_period_s,
+            10.0,
+            3600.0,
+        )?;
+        let watchdog = WatchdogConfig {
+            ready_timeout: ctx.seconds(
+                "watchdog.ready_timeout_s",
+                self.watchdog.ready_timeout_s,
+                10.0,
+                600.0,
+            )?,
+            stall_timeout: ctx.seconds(
+                "watchdog.stall_timeout_s",
+                self.watchdog.stall_timeout_s,
+                1.0,
+                60.0,
+            )?,
+        };
+        Ok(DaemonConfig {
+            path: path.to_path_buf(),
+            rig,
+            rig_source,
+            lidar,
+            cameras,
+            transport,
+            sync,
+            workers,
+            record_dir,
+            summary_period,
+            watchdog,
+        })
+    }
+
+    fn rig(&self, ctx: &Ctx) -> Result<(Rig, RigSource), ConfigError> {
+        let inline = self.lidar.is_some() || self.camera.is_some();
+        match (&self.rig, inline) {
+            (Some(_), true) => Err(ctx.err(
+                "rig",
+                "given together with inline [lidar]/[[camera]] sections; keep one of them",
+            )),
+            (None, false) => Err(ctx.err(
+                "rig",
+                "missing: give `rig = \"rig.toml\"` or inline [lidar] and [[camera]] sections",
+            )),
+            (Some(p), false) => {
+                let file = ctx.existing_file("rig", p)?;
+                let rig = Rig::load(&file).map_err(|source| ConfigError::Rig {
+                    path: ctx.path.to_path_buf(),
+                    rig_file: Some(file.clone()),
+                    source,
+                })?;
+                Ok((rig, RigSource::File(file)))
+            }
+            (None, true) => {
+                // Hand the sections back to the rig parser as a rig file so
+                // that the rig keys, defaults and checks live in one place.
+                let mut table = toml::Table::new();
+                if let Some(l) = &self.lidar {
+                    table.insert("lidar".into(), l.clone());
+                }
+                if let Some(c) = &self.camera {
+                    table.insert("camera".into(), c.clone());
+                }
+                let rig_error = |source| ConfigError::Rig {
+                    path: ctx.path.to_path_buf(),
+                    rig_file: None,
+                    source,
+                };
+                let text = toml::to_string(&table).map_err(|e| {
+                    ctx.err("lidar", format!("cannot re-encode the inline rig: {e}"))
+                })?;
+                let rig = Rig::from_toml_str(&text).map_err(rig_error)?;
+                Ok((rig, RigSource::Inline))
+            }
+        }
+    }
+}
+
+fn lidar_input(ctx: &Ctx, s: LidarInputSection) -> Result<LidarInput, ConfigError> {
+    match s.source.as_deref().unwrap_or("udp") {
+        "udp" => {
+            reject_keys(
+                ctx,
+                "lidar_input",
+                "udp",
+                &[("path", s.path.is_some()), ("pace", s.pace.is_some())],
+            )?;
+            let ip: IpAddr = match s.bind.as_deref() {
+                None => IpAddr::from([0, 0, 0, 0]),
+                Some(b) => b.parse().map_err(|_| {
+                    ctx.err(
+                        "lidar_input.bind",
+                        format!(
+                            "`{b}` is not an IP address (e.g. \"0.0.0.0\" or \"192.168.1.100\")"
+                        ),
+                    )
+                })?,
+            };
+            let port = match s.port {
+                None => VELODYNE_DATA_PORT,
+                Some(p) => match u16::try_from(p) {
+                    Ok(p) if p != 0 => p,
+                    _ => {
+                        return Err(ctx.err(
+                            "lidar_input.port",
+                            format!("must be in 1..=65535 (the port the sensor sends to), got {p}"),
+                        ))
+                    }
+                },
+            };
+            let sensor = match s.sensor.as_deref() {
+                None => None,
+                Some(a) => Some(a.parse::<IpAddr>().map_err(|_| {
+                    ctx.err(
+                        "lidar_input.sensor",
+                        format!(
+                            "`{a}` is not an IP address (the sensor's, e.g. \"192.168.1.201\")"
+                        ),
+                    )
+                })?),
+            };
+            let recv_buffer_bytes = match s.recv_buffer_bytes {
+                None => DEFAULT_RECV_BUFFER_BYTES,
+                Some(n) if (65_536..=1 << 30).contains(&n) => n as usize,
+                Some(n) => {
+                    return Err(ctx.err(
+                        "lidar_input.recv_buffer_bytes",
+                        format!("must be between 65536 and 1073741824 bytes, got {n}"),
+                    ))
+                }
+            };
+            Ok(LidarInput::Udp {
+                bind: SocketAddr::new(ip, port),
+                sensor,
+                recv_buffer_bytes,
+            })
+        }
+        "pcap" => {
+            reject_keys(
+                ctx,
+                "lidar_input",
+                "pcap",
+                &[
+                    ("bind", s.bind.is_some()),
+                    ("port", s.port.is_some()),
+                    ("sensor", s.sensor.is_some()),
+                    ("recv_buffer_bytes", s.recv_buffer_bytes.is_some()),
+                ],
+            )?;
+            let p = s.path.as_deref().ok_or_else(|| {
+                ctx.err(
+                    "lidar_input.path",
+                    "missing: source = \"pcap\" needs the capture file",
+                )
+            })?;
+            Ok(LidarInput::Pcap {
+                path: ctx.existing_file("lidar_input.path", p)?,
+                pace: ctx.pace("lidar_input.pace", s.pace.as_deref())?,
+            })
+        }
+        other => Err(ctx.err(
+            "lidar_input.source",
+            format!("`{other}` is not a LiDAR source; use \"udp\" or \"pcap\""),
+        )),
+    }
+}
+
+fn camera_input(ctx: &Ctx, s: CameraInputSection, rig: &Rig) -> Result<CameraInput, ConfigError> {
+    match s.source.as_deref().unwrap_or("v4l2") {
+        "v4l2" => {
+            reject_keys(
+                ctx,
+                "camera_input",
+                "v4l2",
+                &[("dir", s.dir.is_some()), ("pace", s.pace.is_some())],
+            )?;
+            Ok(CameraInput::V4l2)
+        }
+        "recording" => {
+            let d = s.dir.as_deref().ok_or_else(|| {
+                ctx.err(
+                    "camera_input.dir",
+                    "missing: source = \"recording\" needs the recording directory",
+                )
+            })?;
+            let dir = ctx.existing_dir("camera_input.dir", d)?;
+            for cam in &rig.cameras {
+                if !dir.join(&cam.name).is_dir() {
+                    return Err(ctx.err(
+                        "camera_input.dir",
+                        format!(
+                            "{} has no recording of rig camera `{}` (expected a `{}/` directory)",
+                            dir.display(),
+                            cam.name,
+                            cam.name
+                        ),
+                    ));
+                }
+            }
+            Ok(CameraInput::Recording {
+                dir,
+                pace: ctx.pace("camera_input.pace", s.pace.as_deref())?,
+            })
+        }
+        other => Err(ctx.err(
+            "camera_input.source",
+            format!("`{other}` is not a camera source; use \"v4l2\" or \"recording\""),
+        )),
+    }
+}
+
+fn transport(ctx: &Ctx, s: TransportSection) -> Result<TransportConfig, ConfigError> {
+    let prefix = s.prefix.unwrap_or_else(|| "hydraview".to_string());
+    let bad_char = prefix
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || "-_./".contains(*c)));
+    let reason = if prefix.is_empty() {
+        Some("empty".to_string())
+    } else if prefix.len() > MAX_PREFIX_LEN {
+        Some(format!(
+            "{} bytes long, at most {MAX_PREFIX_LEN}",
+            prefix.len()
+        ))
+    } else if let Some(c) = bad_char {
+        Some(format!(
+            "`{prefix}` has `{c}`; use letters, digits and - _ . /"
+        ))
+    } else if prefix.starts_with('/') || prefix.ends_with('/') || prefix.contains("//") {
+        Some(format!("`{prefix}` has an empty path segment"))
+    } else {
+        None
+    };
+    if let Some(reason) = reason {
+        return Err(ctx.err("transport.prefix", reason));
+    }
+    let max_subscribers = match s.max_subscribers {
+        None => 4,
+        Some(n) if (1..=MAX_SUBSCRIBERS).contains(&n) => n as usize,
+        Some(n) => {
+            return Err(ctx.err(
+                "transport.max_subscribers",
+                format!(
+                "must be in 1..={MAX_SUBSCRIBERS} (each one preallocates shared memory), got {n}"
+            ),
+            ))
+        }
+    };
+    Ok(TransportConfig {
+        prefix,
+        max_subscribers,
+    })
+}
+
+fn sync(ctx: &Ctx, s: SyncSection) -> Result<SyncThreshold, ConfigError> {
+    match (s.threshold.as_deref().unwrap_or("auto"), s.threshold_ms) {
+        ("auto", None) => Ok(SyncThreshold::Auto),
+        ("auto", Some(_)) => {
+            Err(ctx.err("sync.threshold_ms", "only used with threshold = \"fixed\""))
+        }
+        ("fixed", None) => Err(ctx.err(
+            "sync.threshold_ms",
+            "missing: threshold = \"fixed\" needs it",
+        )),
+        ("fixed", Some(ms)) => {
+            if !(ms.is_finite() && ms > 0.0 && ms <= 1000.0) {
+                return Err(ctx.err(
+                    "sync.threshold_ms",
+                    format!("must be in (0, 1000] ms, got {ms}"),
+                ));
+            }
+            Ok(SyncThreshold::Fixed(Duration::from_secs_f64(ms / 1000.0)))
+        }
+        (other, _) => Err(ctx.err(
+            "sync.threshold",
+            format!("`{other}` is not a threshold mode; use \"auto\" or \"fixed\""),
+        )),
+    }
+}
+
+fn workers(ctx: &Ctx, v: Option<toml::Value>) -> Result<Workers, ConfigError> {
+    match v {
+        None => Ok(Workers::Auto),
+        Some(toml::Value::String(s)) if s == "auto" => Ok(Workers::Auto),
+        Some(toml::Value::Integer(n)) if (1..=MAX_WORKERS).contains(&n) => {
+            // The guard keeps n in 1..=64, so it is non-zero and fits.
+            Ok(NonZeroUsize::new(n as usize).map_or(Workers::Auto, Workers::Count))
+        }
+        Some(other) => Err(ctx.err(
+            "pipeline.workers",
+            format!("must be \"auto\" or an integer in 1..={MAX_WORKERS}, got {other}"),
+        )),
+    }
+}
