@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Fuzzes one target, or every target, for a bounded time each.
+#
+#   fuzz/run.sh TARGET SECONDS     # one target
+#   fuzz/run.sh all SECONDS        # every target in turn
+#
+# Seeds the corpora first (fuzz/seed.sh). cargo-fuzz needs nightly compiler
+# features; RUSTC_BOOTSTRAP=1 enables them on the stable toolchain. Exits
+# non-zero on the first crash, leak, timeout or out-of-memory; the input is
+# saved under fuzz/artifacts/TARGET/ (reproduce: cargo fuzz run TARGET FILE).
+# Extra arguments after SECONDS go to libFuzzer (e.g. -runs=10000000).
+set -euo pipefail
+cd "$(dirname "$0")"
+
+if [ $# -lt 2 ]; then
+    echo "usage: fuzz/run.sh TARGET|all SECONDS [libFuzzer args...]" >&2
+    exit 2
+fi
+target=$1
+seconds=$2
+shift 2
+export RUSTC_BOOTSTRAP=1
+
+if ! cargo fuzz --version >/dev/null 2>&1; then
+    echo "cargo-fuzz missing: cargo install cargo-fuzz" >&2
+    exit 2
+fi
+
+if [ "$target" = all ]; then
+    targets=$(cargo fuzz list)
+else
+    targets=$target
+fi
+
+./seed.sh >/dev/null
+for t in $targets; do
+    echo "== $t: ${seconds}s"
+    # -rss_limit_mb: the parsers must not need more than this for any input.
+    # -timeout: one input taking a second is a hang in a packet parser.
+    cargo fuzz run -O "$t" "corpus/$t" -- \
+        -max_total_time="$seconds" -rss_limit_mb=2048 -timeout=10 \
+        -print_final_stats=1 "$@"
+done
