@@ -72,6 +72,7 @@ struct TransportSection {
 struct SyncSection {
     threshold: Option<String>,
     threshold_ms: Option<f64>,
+    lidar_delay_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -220,7 +221,31 @@ impl ConfigFile {
         let lidar = lidar_input(&ctx, self.lidar_input)?;
         let cameras = camera_input(&ctx, self.camera_input, &rig)?;
         let transport = transport(&ctx, self.transport)?;
+        let lidar_delay = match self.sync.lidar_delay_ms {
+            None => Duration::ZERO,
+            Some(ms) if ms.is_finite() && (0.0..=100.0).contains(&ms) => {
+                Duration::from_secs_f64(ms / 1000.0)
+            }
+            Some(ms) => {
+                return Err(ctx.err(
+                    "sync.lidar_delay_ms",
+                    format!("must be in [0, 100] ms, got {ms}"),
+                ))
+            }
+        };
         let sync = sync(&ctx, self.sync)?;
+        if let (LidarInput::Pcap { pace: a, .. }, CameraInput::Recording { pace: b, .. }) =
+            (&lidar, &cameras)
+        {
+            // Both replays run on one clock; different paces would drift
+            // the LiDAR and the cameras apart.
+            if a != b {
+                return Err(ctx.err(
+                    "camera_input.pace",
+                    "must equal lidar_input.pace when both sources are replayed",
+                ));
+            }
+        }
         let workers = workers(&ctx, self.pipeline.workers)?;
         let record_dir = match self.record.dir.as_deref() {
             None => None,
@@ -257,6 +282,7 @@ impl ConfigFile {
             cameras,
             transport,
             sync,
+            lidar_delay,
             workers,
             record_dir,
             summary_period,

@@ -48,6 +48,10 @@ pub struct DaemonConfig {
     pub transport: TransportConfig,
     /// How the synchronizer's threshold is chosen.
     pub sync: SyncThreshold,
+    /// Constant delay from a LiDAR point's mapped time to its measurement
+    /// (packet duration + link latency, measured once per rig), subtracted
+    /// from every sync target.
+    pub lidar_delay: Duration,
     /// Fusion worker threads.
     pub workers: Workers,
     /// Directory to record raw inputs into while running, if any.

@@ -77,9 +77,11 @@ pace = "fast"
 [camera_input]
 source = "recording"
 dir = "../fixtures/demo/cameras"
+pace = "fast"
 [sync]
 threshold = "fixed"
 threshold_ms = 12.5
+lidar_delay_ms = 1.48
 [pipeline]
 workers = 3
 [record]
@@ -99,10 +101,11 @@ dir = "/var/lib/hydraview/record"
         c.cameras,
         CameraInput::Recording {
             dir: config_dir.join("../fixtures/demo/cameras"),
-            pace: Pace::RealTime
+            pace: Pace::AsFastAsPossible
         }
     );
     assert_eq!(c.sync, SyncThreshold::Fixed(Duration::from_micros(12_500)));
+    assert_eq!(c.lidar_delay, Duration::from_micros(1480));
     assert_eq!(c.workers, Workers::Count(NonZeroUsize::new(3).unwrap()));
     assert_eq!(c.workers.resolve(NonZeroUsize::new(8).unwrap()).get(), 3);
     assert_eq!(
@@ -327,6 +330,13 @@ fn sync_workers_record_errors() {
         ),
         ("[pipeline]\nworkers = 2.5", "pipeline.workers", "2.5"),
         ("[record]\ndir = \"\"", "record.dir", "empty"),
+        ("[sync]\nlidar_delay_ms = -1.0", "sync.lidar_delay_ms", "[0, 100]"),
+        (
+            "[lidar_input]\nsource = \"pcap\"\npath = \"../fixtures/demo/lidar.pcap\"\npace = \"fast\"\n\
+             [camera_input]\nsource = \"recording\"\ndir = \"../fixtures/demo/cameras\"",
+            "camera_input.pace",
+            "must equal lidar_input.pace",
+        ),
     ];
     for (text, field, has) in cases {
         assert_field(&format!("{RIG}{text}"), field, has);
