@@ -11,6 +11,7 @@
 //! z forward); pixel centres sit at integer coordinates.
 
 pub mod board;
+pub mod check;
 pub mod corners;
 pub mod edge_score;
 pub mod extrinsic;
