@@ -9,6 +9,7 @@ pub mod config;
 pub mod fusion;
 pub mod notify;
 pub mod overlay;
+pub mod pipeline;
 pub mod projection;
 pub mod rig;
 pub mod roi;

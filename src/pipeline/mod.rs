@@ -1,0 +1,323 @@
+//! The daemon's pipeline: the only module that owns threads, channels,
+//! sockets, clocks and the iceoryx2 publishers. Everything it calls (LiDAR
+//! stream, synchronizer, fusion) is a pure core fed data and times.
+//!
+//! ```text
+//!  LiDAR source ──packets──▶ [lidar thread] LidarStream ──scans──▶ ┐
+//!   (UDP, or a pcap sent over loopback UDP)                        │ bounded,
+//!  cameras ──V4L2/recording──▶ [tokio] CameraTask → FrameRing      │ drop-oldest
+//!                       └─stamps─▶ [tokio] forwarder ────────────▶ ┤
+//!                                                                  ▼
+//!                        [sync thread] Synchronizer (Algorithm 1) ──jobs──▶
+//!  [fuse thread] loan sample → workers decode the chosen JPEGs straight
+//!  into it and fuse depth/intensity/ring/time → send (+ points cloud)
+//! ```
+//!
+//! Call [`run`] with a [`PipelineConfig`], a shutdown future and optionally
+//! a channel for [`PipelineEvent`]s (READY/WATCHDOG/STATUS for systemd, the
+//! demo's progress and CSV). It returns a [`Summary`] when the shutdown
+//! future resolves or a replay has been played to its end.
+//!
+//! Clock: everything is CLOCK_MONOTONIC ns. A replay maps its recording's
+//! clock onto now with one fixed offset shared by the LiDAR and the
+//! cameras: recording time `t` is played at `start + (t − origin)`, where
+//! `origin` is the first LiDAR packet's capture time.
+
+#![warn(missing_docs)]
+
+mod channels;
+mod fuse_stage;
+mod record;
+mod runner;
+mod sources;
+pub mod stats;
+mod sync_stage;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+pub use channels::Overflow;
+pub use record::RecordError;
+pub use stats::{Counter, Counters, Histogram, LatencySummary, PipelineStats, Stage};
+
+use crate::rig::Rig;
+use crate::sync::{SyncConfig, SyncDecision};
+
+/// Where LiDAR packets come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LidarSource {
+    /// A live sensor: receive data packets on `bind` (e.g. `0.0.0.0:2368`).
+    Udp {
+        /// Local address to receive on.
+        bind: SocketAddr,
+    },
+    /// A capture replayed over loopback UDP into the pipeline's own
+    /// receiver, so the real receive path (recvmmsg, kernel timestamps,
+    /// clock mapping) runs.
+    Pcap {
+        /// The pcap/pcapng file.
+        path: PathBuf,
+        /// Pacing.
+        rate: ReplayRate,
+    },
+}
+
+/// How fast a replay runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReplayRate {
+    /// At the recorded speed, on a clock shifted to now.
+    RealTime,
+    /// As fast as the pipeline can go: packets and frames are merged by
+    /// their recorded times on one thread and the synchronizer runs on the
+    /// recording's clock; channels block instead of dropping.
+    AsFastAsPossible,
+}
+
+/// Where camera frames come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CameraSource {
+    /// Each rig camera's `device` through V4L2.
+    V4l2,
+    /// Recordings in the camera recording format, one directory per rig
+    /// camera under `dir` (`dir/<camera name>/`).
+    Recording {
+        /// Parent directory of the per-camera recordings.
+        dir: PathBuf,
+        /// Pacing; must equal the LiDAR pcap's when both are replayed.
+        rate: ReplayRate,
+    },
+}
+
+/// Everything the pipeline needs.
+#[derive(Clone, Debug)]
+pub struct PipelineConfig {
+    /// LiDAR and cameras (clockwise), with calibration.
+    pub rig: Rig,
+    /// LiDAR source.
+    pub lidar: LidarSource,
+    /// Camera source.
+    pub cameras: CameraSource,
+    /// iceoryx2 service prefix (`<prefix>/fused`, `<prefix>/points`).
+    pub prefix: String,
+    /// Record the raw inputs (pcap + camera recordings) into this directory
+    /// while running: `lidar.pcap` and `cameras/<name>/`.
+    pub record: Option<PathBuf>,
+    /// Synchronizer tuning.
+    pub sync: SyncConfig,
+    /// Decode/fuse worker threads; 0 = one per available core, at most one
+    /// per camera.
+    pub workers: usize,
+    /// Constant delay between a LiDAR point's mapped time and when it was
+    /// measured (packet duration + link latency, measured once per rig);
+    /// subtracted from every target time.
+    pub lidar_delay_ns: u64,
+    /// Frames kept per camera ring.
+    pub ring_frames: usize,
+    /// Publish the colored point cloud on `<prefix>/points` too.
+    pub publish_points: bool,
+    /// How often a [`PipelineEvent::Heartbeat`] is sent.
+    pub heartbeat: Duration,
+    /// Capacity of the scan and job channels (drop-oldest beyond).
+    pub queue: usize,
+}
+
+impl PipelineConfig {
+    /// A configuration with the defaults for everything but the sources.
+    pub fn new(rig: Rig, lidar: LidarSource, cameras: CameraSource) -> PipelineConfig {
+        PipelineConfig {
+            rig,
+            lidar,
+            cameras,
+            prefix: crate::transport::DEFAULT_PREFIX.to_owned(),
+            record: None,
+            sync: SyncConfig::default(),
+            workers: 0,
+            lidar_delay_ns: 0,
+            ring_frames: 8,
+            publish_points: true,
+            heartbeat: Duration::from_secs(1),
+            queue: 2,
+        }
+    }
+
+    /// The replay pacing in use, if any source is replayed.
+    pub fn replay_rate(&self) -> Option<ReplayRate> {
+        match (&self.lidar, &self.cameras) {
+            (LidarSource::Pcap { rate, .. }, _) => Some(*rate),
+            (_, CameraSource::Recording { rate, .. }) => Some(*rate),
+            _ => None,
+        }
+    }
+
+    fn worker_count(&self) -> usize {
+        let cams = self.rig.cameras.len().max(1);
+        let n = if self.workers == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            self.workers
+        };
+        n.clamp(1, cams)
+    }
+}
+
+/// What the pipeline tells its owner while it runs. Sent with `try_send`:
+/// a full event channel drops events (counted in
+/// [`Counters::events_dropped`]), it never slows the pipeline.
+#[derive(Clone, Debug)]
+pub enum PipelineEvent {
+    /// Which sensors are delivering; sent at start and on every change.
+    SensorsStreaming {
+        /// LiDAR packets arrived within the last heartbeat.
+        lidar: bool,
+        /// Per camera (clockwise): frames arrived within the last heartbeat.
+        cameras: Vec<bool>,
+    },
+    /// Periodic status.
+    Heartbeat {
+        /// Scans synchronized so far.
+        scans: u64,
+        /// Rates over the last heartbeat.
+        rates: Rates,
+        /// End-to-end latency (scan end → publish) so far.
+        latency: LatencySummary,
+    },
+    /// A fused frame was sent.
+    Published(PublishedFrame),
+}
+
+/// Rates over the last heartbeat interval.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Rates {
+    /// LiDAR packets per second.
+    pub packets_hz: f64,
+    /// Fused frames per second.
+    pub published_hz: f64,
+    /// Frames per second per camera.
+    pub cameras_hz: Vec<f64>,
+}
+
+/// One published fused frame, as the pipeline saw it.
+#[derive(Clone, Debug)]
+pub struct PublishedFrame {
+    /// The LiDAR scan.
+    pub scan_seq: u64,
+    /// First point's time.
+    pub scan_start_ns: u64,
+    /// Last point's time.
+    pub scan_end_ns: u64,
+    /// Per camera (clockwise), the synchronizer's decision.
+    pub decisions: Vec<SyncDecision>,
+    /// Monotonic time just after the send.
+    pub published_ns: u64,
+    /// Subscribers that got it.
+    pub subscribers: usize,
+    /// Points in the colored cloud.
+    pub cloud_points: usize,
+}
+
+/// What a finished run did.
+#[derive(Clone, Debug)]
+pub struct Summary {
+    /// Final counters.
+    pub counters: Counters,
+    /// Per stage, its latency.
+    pub stages: Vec<(Stage, LatencySummary)>,
+    /// Frames per camera.
+    pub camera_frames: Vec<u64>,
+    /// Shared memory of the publishers, bytes.
+    pub shared_memory_bytes: u64,
+    /// Wall time of the run, ns.
+    pub elapsed_ns: u64,
+}
+
+/// Why the pipeline could not start or had to stop.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PipelineError {
+    /// The configuration is inconsistent.
+    #[error("pipeline config: {field}: {reason}")]
+    Config {
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A LiDAR source could not be opened.
+    #[error("LiDAR source {source_desc}: {reason}")]
+    Lidar {
+        /// Which source.
+        source_desc: String,
+        /// What failed.
+        reason: String,
+    },
+    /// A camera recording could not be opened.
+    #[error("camera {camera}: {reason}")]
+    Camera {
+        /// The camera's name.
+        camera: String,
+        /// What failed.
+        reason: String,
+    },
+    /// A publisher could not be created.
+    #[error("transport: {0}")]
+    Transport(#[from] crate::transport::TransportError),
+    /// Recording the inputs failed at start.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// A pipeline thread could not be started or died.
+    #[error("pipeline thread {thread}: {reason}")]
+    Thread {
+        /// The thread's name.
+        thread: &'static str,
+        /// What happened.
+        reason: String,
+    },
+}
+
+/// Sender of [`PipelineEvent`]s.
+pub type EventSender = crossbeam_channel::Sender<PipelineEvent>;
+
+/// Runs the pipeline until `shutdown` resolves or, for a replay, the
+/// recording has been played. Must be awaited inside a tokio runtime (the
+/// camera tasks are spawned on it); the heavy stages run on their own
+/// threads.
+pub async fn run(
+    config: PipelineConfig,
+    shutdown: impl Future<Output = ()>,
+    events: Option<EventSender>,
+) -> Result<Summary, PipelineError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let running = runner::start(config, stop.clone(), events).await?;
+    running.wait(shutdown, stop).await
+}
+
+/// [`run`] on a fresh tokio runtime, for callers without one; stops when
+/// `stop` is set or a replay ends.
+pub fn run_blocking(
+    config: PipelineConfig,
+    stop: Arc<AtomicBool>,
+    events: Option<EventSender>,
+) -> Result<Summary, PipelineError> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .thread_name("hv-tokio")
+        .build()
+        .map_err(|e| PipelineError::Thread {
+            thread: "tokio runtime",
+            reason: e.to_string(),
+        })?;
+    rt.block_on(async move {
+        let watch = stop.clone();
+        let shutdown = async move {
+            while !watch.load(Ordering::Relaxed) {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        };
+        run(config, shutdown, events).await
+    })
+}

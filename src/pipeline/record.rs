@@ -1,0 +1,129 @@
+//! Recording the raw inputs while the pipeline runs: every LiDAR datagram
+//! into `lidar.pcap` and every camera frame into `cameras/<name>/` in the
+//! camera recording format, on one writer thread so file I/O never touches
+//! the receive paths (they hand items over a drop-oldest channel).
+//!
+//! Pcap capture times are CLOCK_MONOTONIC arrival times, the same clock as
+//! the frames' `time_ns`, so a recording replays through
+//! [`LidarSource::Pcap`](super::LidarSource::Pcap) +
+//! [`CameraSource::Recording`](super::CameraSource::Recording) unchanged.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::net::SocketAddrV4;
+use std::path::{Path, PathBuf};
+
+use camera::{FrameMeta, RecordingWriter};
+use crossbeam_channel::Receiver;
+use velodyne::pcap::PcapWriter;
+
+use crate::rig::{PixelFormat, Rig};
+
+/// Why recording could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The directory or pcap file could not be created.
+    #[error("recording into {path}: {reason}")]
+    Create {
+        /// The path.
+        path: PathBuf,
+        /// What failed.
+        reason: String,
+    },
+}
+
+/// One thing to record.
+pub(super) enum RecordItem {
+    /// A LiDAR datagram.
+    Packet {
+        ts_ns: u64,
+        src: SocketAddrV4,
+        dst: SocketAddrV4,
+        payload: Vec<u8>,
+    },
+    /// A camera frame as captured.
+    Frame {
+        camera: usize,
+        meta: FrameMeta,
+        bytes: Vec<u8>,
+    },
+}
+
+/// The open files of a recording.
+pub(super) struct Recorder {
+    pcap: PcapWriter<BufWriter<File>>,
+    cameras: Vec<RecordingWriter>,
+    dir: PathBuf,
+}
+
+impl Recorder {
+    /// Creates `dir/lidar.pcap` and `dir/cameras/<name>/` for every camera.
+    pub fn create(dir: &Path, rig: &Rig) -> Result<Recorder, RecordError> {
+        let create = |path: &Path, reason: String| RecordError::Create {
+            path: path.to_path_buf(),
+            reason,
+        };
+        std::fs::create_dir_all(dir).map_err(|e| create(dir, e.to_string()))?;
+        let pcap_path = dir.join("lidar.pcap");
+        let file = File::create(&pcap_path).map_err(|e| create(&pcap_path, e.to_string()))?;
+        let pcap =
+            PcapWriter::new(BufWriter::new(file)).map_err(|e| create(&pcap_path, e.to_string()))?;
+        let mut cameras = Vec::new();
+        for cam in &rig.cameras {
+            let cdir = dir.join("cameras").join(&cam.name);
+            let format = match cam.format {
+                PixelFormat::Mjpg => camera::PixelFormat::Mjpeg,
+                PixelFormat::Yuyv => camera::PixelFormat::Yuyv,
+            };
+            let w = RecordingWriter::create(&cdir, format, cam.width, cam.height)
+                .map_err(|e| create(&cdir, e.to_string()))?;
+            cameras.push(w);
+        }
+        Ok(Recorder {
+            pcap,
+            cameras,
+            dir: dir.to_path_buf(),
+        })
+    }
+
+    /// Writes items until every sender is gone, then flushes. A failing
+    /// write is logged once per kind and the recording goes on.
+    pub fn run(mut self, items: Receiver<RecordItem>) {
+        let (mut pcap_failed, mut frame_failed) = (false, false);
+        for item in items {
+            match item {
+                RecordItem::Packet {
+                    ts_ns,
+                    src,
+                    dst,
+                    payload,
+                } => {
+                    if let Err(e) = self.pcap.write_udp(ts_ns, src, dst, &payload) {
+                        if !pcap_failed {
+                            tracing::warn!("recording {}/lidar.pcap: {e}", self.dir.display());
+                            pcap_failed = true;
+                        }
+                    }
+                }
+                RecordItem::Frame {
+                    camera,
+                    meta,
+                    bytes,
+                } => {
+                    let Some(w) = self.cameras.get_mut(camera) else {
+                        continue;
+                    };
+                    if let Err(e) = w.write(&meta, &bytes) {
+                        if !frame_failed {
+                            tracing::warn!("recording camera {camera}: {e}");
+                            frame_failed = true;
+                        }
+                    }
+                }
+            }
+        }
+        if let Err(e) = self.pcap.flush() {
+            tracing::warn!("recording {}/lidar.pcap: flush: {e}", self.dir.display());
+        }
+    }
+}

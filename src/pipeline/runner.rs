@@ -1,0 +1,458 @@
+//! Starting and stopping the pipeline's threads and tasks, and the
+//! heartbeat. Shutdown is drop-based: the LiDAR thread ends on stop (or at
+//! the end of a replay) and drops the scan sender; the sync thread then
+//! drains and drops the job sender; the fuse thread ends last and signals
+//! `done`.
+
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use camera::CameraTask;
+use velodyne::stream::LidarStream;
+use velodyne::udp::monotonic_ns;
+
+use super::channels::{bounded, DropSender, Overflow};
+use super::fuse_stage::{CameraCtx, FuseStage};
+use super::record::{RecordItem, Recorder};
+use super::sources::{self, CameraInput, CameraOpener, FrameMsg, LidarThread, ReplayClock};
+use super::stats::{Counter, PipelineStats, Stage};
+use super::sync_stage::SyncStage;
+use super::{
+    EventSender, LidarSource, PipelineConfig, PipelineError, PipelineEvent, Rates, ReplayRate,
+    Summary,
+};
+use crate::fusion::{FusedLayout, LayerKind};
+use crate::projection::CameraModel;
+use crate::roi::{Roi, DEFAULT_DEPTH_M};
+use crate::sync::FrameStamp;
+use crate::transport::{FusedPublisher, PointsPublisher};
+
+/// Time between setting up and the first replayed packet: room for the
+/// camera tasks and the subscribers to be ready.
+const REPLAY_LEAD: Duration = Duration::from_millis(300);
+
+/// A started pipeline.
+pub(super) struct Running {
+    threads: Vec<(&'static str, JoinHandle<()>)>,
+    camera_tasks: Vec<tokio::task::JoinHandle<()>>,
+    camera_stop: tokio::sync::watch::Sender<bool>,
+    done: tokio::sync::oneshot::Receiver<()>,
+    stats: Arc<PipelineStats>,
+    events: Option<EventSender>,
+    heartbeat: Duration,
+    last_packet_ns: Arc<AtomicU64>,
+    shared_memory_bytes: u64,
+    started_ns: u64,
+}
+
+/// Sets everything up and starts it.
+pub(super) async fn start(
+    config: PipelineConfig,
+    stop: Arc<AtomicBool>,
+    events: Option<EventSender>,
+) -> Result<Running, PipelineError> {
+    sources::check_rates(&config.lidar, &config.cameras)?;
+    if config.replay_rate() == Some(ReplayRate::AsFastAsPossible) {
+        return Err(PipelineError::Config {
+            field: "rate",
+            reason: "as-fast-as-possible replay is not implemented yet; use RealTime".to_owned(),
+        });
+    }
+    let rig = &config.rig;
+    if rig.cameras.is_empty() {
+        return Err(PipelineError::Config {
+            field: "rig.camera",
+            reason: "the rig has no camera".to_owned(),
+        });
+    }
+    let cams = rig.cameras.len();
+    let stats = Arc::new(PipelineStats::new(cams));
+    let started_ns = monotonic_ns();
+
+    // Transport first: a second daemon on the same prefix fails here,
+    // before any sensor is touched.
+    let sizes: Vec<(u32, u32)> = rig.cameras.iter().map(|c| (c.width, c.height)).collect();
+    let layout = FusedLayout::new(&sizes, &LayerKind::ALL).map_err(|e| PipelineError::Config {
+        field: "rig.camera",
+        reason: format!("fused layout: {e}"),
+    })?;
+    let node = format!("hydraview-{}", std::process::id());
+    let publisher = FusedPublisher::builder()
+        .prefix(&config.prefix)
+        .cameras(&layout)
+        .node_name(&format!("{node}-fused"))
+        .create()?;
+    let points = if config.publish_points {
+        Some(
+            PointsPublisher::builder()
+                .prefix(&config.prefix)
+                .node_name(&format!("{node}-points"))
+                .create()?,
+        )
+    } else {
+        None
+    };
+    let shared_memory_bytes = publisher.shared_memory_bytes()
+        + points
+            .as_ref()
+            .map_or(0, PointsPublisher::shared_memory_bytes);
+
+    // LiDAR: the receiver, and for a replay the capture and its clock.
+    let (bind, capture) = match &config.lidar {
+        LidarSource::Udp { bind } => (*bind, None),
+        LidarSource::Pcap { path, .. } => (
+            SocketAddr::V4(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0)),
+            Some(sources::read_capture(path)?),
+        ),
+    };
+    let receiver = sources::bind_receiver(bind)?;
+    let replay_start = started_ns + REPLAY_LEAD.as_nanos() as u64;
+    let clock = capture.as_ref().map(|c| ReplayClock {
+        origin_ns: c.span.first_ns,
+        start_ns: replay_start,
+    });
+    let inputs = sources::camera_inputs(
+        rig,
+        &config.cameras,
+        clock,
+        replay_start,
+        config.ring_frames,
+    )?;
+
+    let mut threads = Vec::new();
+    let record_tx = match &config.record {
+        Some(dir) => {
+            let recorder = Recorder::create(dir, rig)?;
+            let (tx, rx) = bounded::<RecordItem>(
+                4096,
+                Overflow::DropOldest,
+                stats.clone(),
+                Counter::events_dropped,
+            );
+            threads.push((
+                "hv-record",
+                sources::spawn("hv-record", move || recorder.run(rx))?,
+            ));
+            Some(tx)
+        }
+        None => None,
+    };
+
+    // Channels.
+    let (scan_tx, scan_rx) = bounded(
+        config.queue,
+        Overflow::DropOldest,
+        stats.clone(),
+        Counter::scans_dropped,
+    );
+    let (job_tx, job_rx) = bounded(
+        config.queue,
+        Overflow::DropOldest,
+        stats.clone(),
+        Counter::jobs_dropped,
+    );
+    // Frames are small and many: room for a revolution of six cameras.
+    let (frame_tx, frame_rx) = bounded::<FrameMsg>(
+        64 * cams,
+        Overflow::DropOldest,
+        stats.clone(),
+        Counter::frames_dropped,
+    );
+
+    // Fuse thread.
+    let ctxs: Vec<CameraCtx> = rig
+        .cameras
+        .iter()
+        .zip(&inputs)
+        .map(|(c, input)| CameraCtx {
+            model: CameraModel::new(c),
+            roi: Roi::of_camera(c, DEFAULT_DEPTH_M),
+            ring: input.ring.clone(),
+        })
+        .collect();
+    let fuse = FuseStage::new(
+        publisher,
+        points,
+        ctxs,
+        config.worker_count(),
+        stats.clone(),
+        events.clone(),
+    );
+    let (done_tx, done) = tokio::sync::oneshot::channel();
+    threads.push((
+        "hv-fuse",
+        sources::spawn("hv-fuse", move || {
+            fuse.run(job_rx);
+            let _ = done_tx.send(());
+        })?,
+    ));
+
+    // Sync thread.
+    let sync = SyncStage::new(
+        rig,
+        config.sync,
+        config.lidar_delay_ns,
+        job_tx,
+        stats.clone(),
+    )
+    .map_err(|e| PipelineError::Config {
+        field: "sync",
+        reason: e.to_string(),
+    })?;
+    threads.push((
+        "hv-sync",
+        sources::spawn("hv-sync", move || sync.run(scan_rx, frame_rx))?,
+    ));
+
+    // Cameras.
+    let (camera_stop, camera_stop_rx) = tokio::sync::watch::channel(false);
+    let mut camera_tasks = Vec::new();
+    for (c, input) in inputs.into_iter().enumerate() {
+        camera_tasks.extend(spawn_camera(
+            c,
+            input,
+            frame_tx.clone(),
+            record_tx.clone(),
+            stats.clone(),
+            camera_stop_rx.clone(),
+        ));
+    }
+    drop(frame_tx);
+
+    // LiDAR thread (and the replay sender) last, so nothing is missed.
+    let last_packet_ns = Arc::new(AtomicU64::new(0));
+    let stream =
+        LidarStream::new(sources::stream_config(rig)?).map_err(|e| PipelineError::Config {
+            field: "rig.lidar",
+            reason: e.to_string(),
+        })?;
+    let replay_done = match capture {
+        Some(capture) => {
+            let done = Arc::new(AtomicBool::new(false));
+            let local = receiver.local_addr();
+            threads.push((
+                "hv-pcap-replay",
+                sources::spawn_pcap_sender(
+                    capture,
+                    local,
+                    replay_start,
+                    stop.clone(),
+                    done.clone(),
+                )?,
+            ));
+            Some(done)
+        }
+        None => None,
+    };
+    let lidar = LidarThread {
+        receiver,
+        stream,
+        scans: scan_tx,
+        stats: stats.clone(),
+        stop,
+        replay_done,
+        last_packet_ns: last_packet_ns.clone(),
+        record: record_tx,
+    };
+    threads.push(("hv-lidar", sources::spawn("hv-lidar", move || lidar.run())?));
+
+    Ok(Running {
+        threads,
+        camera_tasks,
+        camera_stop,
+        done,
+        stats,
+        events,
+        heartbeat: config.heartbeat,
+        last_packet_ns,
+        shared_memory_bytes,
+        started_ns,
+    })
+}
+
+/// The camera's capture task and the forwarder of its stamps.
+fn spawn_camera(
+    camera: usize,
+    input: CameraInput,
+    frames: DropSender<FrameMsg>,
+    record: Option<DropSender<RecordItem>>,
+    stats: Arc<PipelineStats>,
+    stop: tokio::sync::watch::Receiver<bool>,
+) -> Vec<tokio::task::JoinHandle<()>> {
+    let CameraInput {
+        name,
+        ring,
+        settings,
+        opener,
+        shift_ns,
+        start_at_ns,
+    } = input;
+    let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|s| *s).await;
+    };
+    let task_stop = stop.clone();
+    let task_ring = ring.clone();
+    let task_name = name.clone();
+    let capture = tokio::spawn(async move {
+        if let Some(at) = start_at_ns {
+            let wait = Duration::from_nanos(at.saturating_sub(monotonic_ns()));
+            tokio::select! {
+                _ = tokio::time::sleep(wait) => {}
+                _ = stopped(task_stop.clone()) => return,
+            }
+        }
+        let result = match opener {
+            CameraOpener::V4l2(o) => {
+                CameraTask::new(o, settings, task_ring)
+                    .run(stopped(task_stop))
+                    .await
+            }
+            CameraOpener::Replay(o) => {
+                CameraTask::new(o, settings, task_ring)
+                    .run(stopped(task_stop))
+                    .await
+            }
+        };
+        if let Err(e) = result {
+            tracing::error!("camera {task_name}: {e}");
+        }
+    });
+    let forward = tokio::spawn(async move {
+        let mut rx = ring.subscribe();
+        let mut stamps = Vec::new();
+        let mut last: Option<u64> = None;
+        let mut bytes = Vec::new();
+        loop {
+            tokio::select! {
+                changed = rx.changed() => if changed.is_err() { break },
+                _ = stopped(stop.clone()) => break,
+            }
+            ring.stamps_into(&mut stamps);
+            for s in &stamps {
+                if last.is_some_and(|l| s.seq <= l) {
+                    continue;
+                }
+                last = Some(s.seq);
+                stats.camera_frame(camera);
+                if let Some(rec) = &record {
+                    if let Some(meta) = ring.copy_frame(s.seq, &mut bytes) {
+                        let _ = rec.send(RecordItem::Frame {
+                            camera,
+                            meta,
+                            bytes: bytes.clone(),
+                        });
+                    }
+                }
+                let msg = FrameMsg {
+                    camera,
+                    stamp: FrameStamp {
+                        seq: s.seq,
+                        time_ns: sources::shift(s.time_ns, shift_ns),
+                    },
+                };
+                if frames.send(msg).is_err() {
+                    return;
+                }
+            }
+        }
+        tracing::debug!("camera {name}: forwarder ends");
+    });
+    vec![capture, forward]
+}
+
+impl Running {
+    /// Heartbeats until `shutdown` resolves or the pipeline ends by itself,
+    /// then stops everything and sums up.
+    pub async fn wait(
+        mut self,
+        shutdown: impl std::future::Future<Output = ()>,
+        stop: Arc<AtomicBool>,
+    ) -> Result<Summary, PipelineError> {
+        tokio::pin!(shutdown);
+        let mut tick = tokio::time::interval(self.heartbeat);
+        tick.tick().await;
+        let mut last = (
+            self.stats.counters(),
+            self.stats.camera_frames(),
+            monotonic_ns(),
+        );
+        let mut streaming: Option<(bool, Vec<bool>)> = None;
+        loop {
+            tokio::select! {
+                _ = &mut shutdown => break,
+                _ = &mut self.done => break,
+                _ = tick.tick() => {
+                    let now = monotonic_ns();
+                    let counters = self.stats.counters();
+                    let frames = self.stats.camera_frames();
+                    let dt = (now - last.2).max(1) as f64 / 1e9;
+                    let rates = Rates {
+                        packets_hz: (counters.packets - last.0.packets) as f64 / dt,
+                        published_hz: (counters.published - last.0.published) as f64 / dt,
+                        cameras_hz: frames.iter().zip(&last.1).map(|(a, b)| (a - b) as f64 / dt).collect(),
+                    };
+                    let lidar = now.saturating_sub(self.last_packet_ns.load(Ordering::Relaxed))
+                        < self.heartbeat.as_nanos() as u64 * 2
+                        && counters.packets > 0;
+                    let cameras: Vec<bool> = rates.cameras_hz.iter().map(|r| *r > 0.0).collect();
+                    let state = (lidar, cameras.clone());
+                    if streaming.as_ref() != Some(&state) {
+                        self.emit(PipelineEvent::SensorsStreaming { lidar, cameras });
+                        streaming = Some(state);
+                    }
+                    let latency = self.stats.histogram(Stage::ScanToPublish).summary();
+                    tracing::debug!(
+                        "heartbeat: {:.0} packets/s, {:.1} frames/s published, latency {latency}",
+                        rates.packets_hz, rates.published_hz
+                    );
+                    self.emit(PipelineEvent::Heartbeat { scans: counters.published, rates, latency });
+                    last = (counters, frames, now);
+                }
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+        let _ = self.camera_stop.send(true);
+        for t in self.camera_tasks.drain(..) {
+            let _ = t.await;
+        }
+        let threads = std::mem::take(&mut self.threads);
+        let joined = tokio::task::spawn_blocking(move || {
+            threads
+                .into_iter()
+                .filter_map(|(name, h)| h.join().is_err().then_some(name))
+                .collect::<Vec<_>>()
+        })
+        .await
+        .map_err(|e| PipelineError::Thread {
+            thread: "join",
+            reason: e.to_string(),
+        })?;
+        if let Some(name) = joined.first() {
+            return Err(PipelineError::Thread {
+                thread: name,
+                reason: "panicked".to_owned(),
+            });
+        }
+        Ok(Summary {
+            counters: self.stats.counters(),
+            stages: Stage::ALL
+                .iter()
+                .map(|s| (*s, self.stats.histogram(*s).summary()))
+                .collect(),
+            camera_frames: self.stats.camera_frames(),
+            shared_memory_bytes: self.shared_memory_bytes,
+            elapsed_ns: monotonic_ns() - self.started_ns,
+        })
+    }
+
+    fn emit(&self, ev: PipelineEvent) {
+        if let Some(tx) = &self.events {
+            if tx.try_send(ev).is_err() {
+                self.stats.bump(Counter::events_dropped);
+            }
+        }
+    }
+}

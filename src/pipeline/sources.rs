@@ -1,0 +1,437 @@
+//! The pipeline's inputs: the LiDAR receive thread (live UDP, or a pcap
+//! sent over loopback UDP into that same receiver) and the camera tasks
+//! (V4L2 or recordings), all on one CLOCK_MONOTONIC.
+//!
+//! A replay maps recording time `t` to `start + (t − origin)` for both the
+//! LiDAR and the cameras, with `origin` the first LiDAR data packet's
+//! capture time: the pcap sender is paced by it, and every camera task is
+//! started at the mapped time of its first frame so the recording's own
+//! real-time pacing lines up with the LiDAR.
+
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use camera::{
+    CaptureSettings, FrameRing, ModeRequest, PixelFormat as CamFormat, Recording, ReplayOpener,
+    ReplayOptions, StampConfig,
+};
+use velodyne::packet::DATA_PACKET_LEN;
+use velodyne::replay::{CaptureSpan, Pacer, Rate};
+use velodyne::scan::{Scan, ScanConfig};
+use velodyne::stream::{LidarStream, StreamConfig};
+use velodyne::udp::{monotonic_ns, Receiver};
+use velodyne::{DecoderConfig, Model};
+
+use super::channels::DropSender;
+use super::record::RecordItem;
+use super::stats::{Counter, PipelineStats};
+use super::{CameraSource, LidarSource, PipelineError, ReplayRate};
+use crate::rig::{PixelFormat, Rig};
+use crate::sync::FrameStamp;
+
+/// How long a replay waits for stray packets after its last one.
+const REPLAY_TAIL: Duration = Duration::from_millis(300);
+
+/// Maps a recording's clock onto now.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReplayClock {
+    /// Recording time played at `start_ns`.
+    pub origin_ns: u64,
+    /// Monotonic time at which `origin_ns` is played.
+    pub start_ns: u64,
+}
+
+impl ReplayClock {
+    /// Monotonic time at which recording time `t` is played.
+    pub fn map(&self, t: u64) -> u64 {
+        (i128::from(t) - i128::from(self.origin_ns) + i128::from(self.start_ns)).max(0) as u64
+    }
+}
+
+/// A scan handed from the LiDAR thread to the synchronizer.
+pub(super) type ScanMsg = Scan;
+
+/// A frame stamp from a camera's ring, on the pipeline clock.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct FrameMsg {
+    pub camera: usize,
+    pub stamp: FrameStamp,
+}
+
+/// The LiDAR stream configuration of a rig.
+pub(super) fn stream_config(rig: &Rig) -> Result<StreamConfig, PipelineError> {
+    let model = if rig.lidar.model.eq_ignore_ascii_case("auto") {
+        None
+    } else {
+        Some(
+            rig.lidar
+                .model
+                .parse::<Model>()
+                .map_err(|e| PipelineError::Config {
+                    field: "rig.lidar.model",
+                    reason: format!("{}: {e}", rig.lidar.model),
+                })?,
+        )
+    };
+    Ok(StreamConfig {
+        decoder: DecoderConfig {
+            model,
+            ..DecoderConfig::default()
+        },
+        scan: ScanConfig {
+            cut_azimuth_deg: rig.lidar.cut_azimuth_deg as f32,
+            rpm: Some(rig.lidar.rpm as f32),
+            ..ScanConfig::default()
+        },
+        ..StreamConfig::default()
+    })
+}
+
+/// The data packets of a capture, with their capture times.
+pub(super) struct Capture {
+    pub packets: Vec<(u64, Vec<u8>)>,
+    pub span: CaptureSpan,
+}
+
+/// Reads the data packets of `path` (position packets and other traffic
+/// are not replayed: the pipeline does not use them).
+pub(super) fn read_capture(path: &Path) -> Result<Capture, PipelineError> {
+    let err = |reason: String| PipelineError::Lidar {
+        source_desc: format!("pcap {}", path.display()),
+        reason,
+    };
+    let datagrams = velodyne::pcap::read_udp_file(path).map_err(|e| err(e.to_string()))?;
+    let packets: Vec<(u64, Vec<u8>)> = datagrams
+        .into_iter()
+        .filter(|d| d.payload.len() == DATA_PACKET_LEN)
+        .filter_map(|d| d.ts_ns.map(|t| (t, d.payload)))
+        .collect();
+    let span = CaptureSpan::of(packets.iter().map(|p| Some(p.0)))
+        .ok_or_else(|| err("no timed Velodyne data packets".to_owned()))?;
+    Ok(Capture { packets, span })
+}
+
+/// Sends a capture to `to` over UDP, paced in real time from `start_ns`.
+/// Sets `done` when the last packet is out (or on stop).
+pub(super) fn spawn_pcap_sender(
+    capture: Capture,
+    to: SocketAddr,
+    start_ns: u64,
+    stop: Arc<AtomicBool>,
+    done: Arc<AtomicBool>,
+) -> Result<std::thread::JoinHandle<()>, PipelineError> {
+    let socket = UdpSocket::bind(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0)).map_err(|e| {
+        PipelineError::Lidar {
+            source_desc: "pcap replay socket".to_owned(),
+            reason: format!("bind 127.0.0.1:0: {e}"),
+        }
+    })?;
+    spawn("hv-pcap-replay", move || {
+        let mut pacer = Pacer::new(Some(capture.span), Rate::Scaled(1.0), start_ns);
+        for (index, (ts, payload)) in capture.packets.iter().enumerate() {
+            let due = pacer.due(0, Some(*ts));
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    done.store(true, Ordering::Relaxed);
+                    return;
+                }
+                let now = monotonic_ns();
+                if now >= due {
+                    break;
+                }
+                std::thread::sleep(Duration::from_nanos(due - now).min(Duration::from_millis(20)));
+            }
+            if let Err(e) = socket.send_to(payload, to) {
+                tracing::warn!("pcap replay: packet {index} to {to}: {e}");
+            }
+        }
+        done.store(true, Ordering::Relaxed);
+    })
+}
+
+/// Spawns a named thread, mapping the error.
+pub(super) fn spawn<F: FnOnce() + Send + 'static>(
+    name: &'static str,
+    f: F,
+) -> Result<std::thread::JoinHandle<()>, PipelineError> {
+    std::thread::Builder::new()
+        .name(name.to_owned())
+        .spawn(f)
+        .map_err(|e| PipelineError::Thread {
+            thread: name,
+            reason: e.to_string(),
+        })
+}
+
+/// Binds the LiDAR receiver.
+pub(super) fn bind_receiver(bind: SocketAddr) -> Result<Receiver, PipelineError> {
+    Receiver::builder()
+        .bind(bind)
+        .read_timeout(Some(Duration::from_millis(50)))
+        .build()
+        .map_err(|e| PipelineError::Lidar {
+            source_desc: format!("UDP {bind}"),
+            reason: e.to_string(),
+        })
+}
+
+/// Everything the LiDAR thread owns.
+pub(super) struct LidarThread {
+    pub receiver: Receiver,
+    pub stream: LidarStream,
+    pub scans: DropSender<ScanMsg>,
+    pub stats: Arc<PipelineStats>,
+    pub stop: Arc<AtomicBool>,
+    /// Set by a replay sender when it has sent everything.
+    pub replay_done: Option<Arc<AtomicBool>>,
+    /// Monotonic ns of the last packet, for the streaming check.
+    pub last_packet_ns: Arc<AtomicU64>,
+    pub record: Option<DropSender<RecordItem>>,
+}
+
+impl LidarThread {
+    /// Receives until stopped or the replay is over; never blocks on the
+    /// rest of the pipeline (the scan channel drops the oldest).
+    pub fn run(mut self) {
+        let local = self.receiver.local_addr();
+        let dst = match local {
+            SocketAddr::V4(a) => a,
+            SocketAddr::V6(_) => SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, local.port()),
+        };
+        let mut idle_since: Option<u64> = None;
+        while !self.stop.load(Ordering::Relaxed) {
+            let batch = match self.receiver.recv_batch() {
+                Ok(b) => b,
+                Err(e) => {
+                    tracing::warn!("LiDAR receive: {e}");
+                    std::thread::sleep(Duration::from_millis(10));
+                    continue;
+                }
+            };
+            if batch.is_empty() {
+                let now = monotonic_ns();
+                if let Some(done) = &self.replay_done {
+                    if done.load(Ordering::Relaxed) {
+                        let since = *idle_since.get_or_insert(now);
+                        if now - since >= REPLAY_TAIL.as_nanos() as u64 {
+                            break;
+                        }
+                    }
+                }
+                continue;
+            }
+            idle_since = None;
+            for r in batch.iter() {
+                self.stats.bump(Counter::packets);
+                self.last_packet_ns.store(r.arrival_ns, Ordering::Relaxed);
+                if let Some(rec) = &self.record {
+                    let src = match r.src {
+                        SocketAddr::V4(a) => a,
+                        SocketAddr::V6(_) => SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0),
+                    };
+                    // Pcap times are the monotonic arrival: the same clock
+                    // as the recorded camera frames, so the recording
+                    // replays through this pipeline unchanged.
+                    let _ = rec.send(RecordItem::Packet {
+                        ts_ns: r.arrival_ns,
+                        src,
+                        dst,
+                        payload: r.payload.to_vec(),
+                    });
+                }
+                if self.stream.push(r.payload, r.arrival_ns).is_err() {
+                    self.stats.bump(Counter::bad_packets);
+                }
+            }
+            self.forward_scans();
+        }
+        self.stream.flush();
+        self.forward_scans();
+    }
+
+    fn forward_scans(&mut self) {
+        while let Some(scan) = self.stream.poll_scan() {
+            self.stats.bump(Counter::scans);
+            if self.scans.send(scan).is_err() {
+                return;
+            }
+        }
+    }
+}
+
+/// One camera's input, ready to start.
+pub(super) struct CameraInput {
+    pub name: String,
+    pub ring: Arc<FrameRing>,
+    pub settings: CaptureSettings,
+    pub opener: CameraOpener,
+    /// Added to every frame time to put it on the pipeline clock.
+    pub shift_ns: i128,
+    /// Monotonic time to start the task at (a replay's first frame).
+    pub start_at_ns: Option<u64>,
+}
+
+/// The two kinds of camera the pipeline opens.
+pub(super) enum CameraOpener {
+    V4l2(camera::V4lOpener),
+    Replay(ReplayOpener),
+}
+
+/// The cameras of `rig` from `source`. For recordings, `clock` maps their
+/// times (None: shift each to now at `fallback_start_ns`).
+pub(super) fn camera_inputs(
+    rig: &Rig,
+    source: &CameraSource,
+    clock: Option<ReplayClock>,
+    fallback_start_ns: u64,
+    ring_frames: usize,
+) -> Result<Vec<CameraInput>, PipelineError> {
+    let mut out = Vec::with_capacity(rig.cameras.len());
+    for cam in &rig.cameras {
+        let stamp = StampConfig {
+            latency_ns: (cam.latency_ms * 1e6).round() as i64,
+            exposure_ns: (cam.exposure_ms * 1e6).max(0.0).round() as u64,
+        };
+        let settings = CaptureSettings::new(cam.name.clone(), stamp);
+        let format = match cam.format {
+            PixelFormat::Mjpg => CamFormat::Mjpeg,
+            PixelFormat::Yuyv => CamFormat::Yuyv,
+        };
+        let frame_bytes = (cam.width as usize) * (cam.height as usize) * 3;
+        let ring = Arc::new(FrameRing::new(ring_frames.max(2), frame_bytes));
+        let (opener, shift_ns, start_at_ns) = match source {
+            CameraSource::V4l2 => {
+                let opener = camera::V4lOpener {
+                    config: camera::V4lConfig {
+                        path: PathBuf::from(&cam.device),
+                        mode: ModeRequest {
+                            format,
+                            width: cam.width,
+                            height: cam.height,
+                            fps: cam.fps.round() as u32,
+                        },
+                        buffer_count: 4,
+                        exposure: camera::Exposure::Manual {
+                            exposure_ns: stamp.exposure_ns,
+                        },
+                        controls: Vec::new(),
+                    },
+                };
+                (CameraOpener::V4l2(opener), 0, None)
+            }
+            CameraSource::Recording { dir, .. } => {
+                let rdir = dir.join(&cam.name);
+                let rec = Recording::open(&rdir).map_err(|e| PipelineError::Camera {
+                    camera: cam.name.clone(),
+                    reason: format!("recording {}: {e}", rdir.display()),
+                })?;
+                if (rec.width, rec.height) != (cam.width, cam.height) {
+                    return Err(PipelineError::Camera {
+                        camera: cam.name.clone(),
+                        reason: format!(
+                            "recording {} is {}x{}, the rig says {}x{}",
+                            rdir.display(),
+                            rec.width,
+                            rec.height,
+                            cam.width,
+                            cam.height
+                        ),
+                    });
+                }
+                let first = rec.frames.first().map(|f| f.meta.time_ns).ok_or_else(|| {
+                    PipelineError::Camera {
+                        camera: cam.name.clone(),
+                        reason: format!("recording {} has no frames", rdir.display()),
+                    }
+                })?;
+                let clock = clock.unwrap_or(ReplayClock {
+                    origin_ns: first,
+                    start_ns: fallback_start_ns,
+                });
+                let opener = ReplayOpener::new(
+                    rdir,
+                    ReplayOptions {
+                        pacing: camera::Pacing::RealTime,
+                        shift_to_now: false,
+                    },
+                );
+                let shift = i128::from(clock.start_ns) - i128::from(clock.origin_ns);
+                (CameraOpener::Replay(opener), shift, Some(clock.map(first)))
+            }
+        };
+        out.push(CameraInput {
+            name: cam.name.clone(),
+            ring,
+            settings,
+            opener,
+            shift_ns,
+            start_at_ns,
+        });
+    }
+    Ok(out)
+}
+
+/// Shifts a camera time onto the pipeline clock.
+pub(super) fn shift(t: u64, shift_ns: i128) -> u64 {
+    (i128::from(t) + shift_ns).clamp(0, i128::from(u64::MAX)) as u64
+}
+
+/// Whether `ReplayRate` is supported for a source pair.
+pub(super) fn check_rates(
+    lidar: &LidarSource,
+    cameras: &CameraSource,
+) -> Result<(), PipelineError> {
+    let rates = [
+        match lidar {
+            LidarSource::Pcap { rate, .. } => Some(*rate),
+            _ => None,
+        },
+        match cameras {
+            CameraSource::Recording { rate, .. } => Some(*rate),
+            _ => None,
+        },
+    ];
+    if let [Some(a), Some(b)] = rates {
+        if a != b {
+            return Err(PipelineError::Config {
+                field: "cameras.rate",
+                reason: format!("{b:?} differs from the LiDAR replay's {a:?}"),
+            });
+        }
+    }
+    if rates.contains(&Some(ReplayRate::AsFastAsPossible)) {
+        let both = matches!(
+            (lidar, cameras),
+            (LidarSource::Pcap { .. }, CameraSource::Recording { .. })
+        );
+        if !both {
+            return Err(PipelineError::Config {
+                field: "rate",
+                reason: "as-fast-as-possible needs both the LiDAR and the cameras replayed"
+                    .to_owned(),
+            });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn replay_clock_shifts_by_one_offset() {
+        let c = ReplayClock {
+            origin_ns: 1_000_000,
+            start_ns: 5_000,
+        };
+        assert_eq!(c.map(1_000_000), 5_000);
+        assert_eq!(c.map(1_250_000), 255_000);
+        assert_eq!(c.map(0), 0, "before the origin and the start clamps at 0");
+        assert_eq!(shift(100, -30), 70);
+        assert_eq!(shift(10, -30), 0);
+    }
+}

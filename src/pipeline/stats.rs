@@ -1,0 +1,404 @@
+//! Per-stage latency histograms and counters of a running pipeline.
+//!
+//! Every stage thread records into the shared [`PipelineStats`]; the
+//! heartbeat and the final [`Summary`](super::Summary) read snapshots. A
+//! histogram is log-linear (32 buckets per octave, ≤ 3 % relative error) so
+//! p50/p99 of nanosecond latencies cost a fixed 16 KiB and no allocation
+//! per sample.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+
+/// Sub-buckets per power of two.
+const SUB: u64 = 32;
+const SUB_BITS: u32 = 5;
+const BUCKETS: usize = 64 * SUB as usize;
+
+/// A log-linear histogram of nanosecond values.
+#[derive(Clone, Debug)]
+pub struct Histogram {
+    buckets: Vec<u64>,
+    count: u64,
+    sum: u128,
+    min: u64,
+    max: u64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Histogram {
+            buckets: vec![0; BUCKETS],
+            count: 0,
+            sum: 0,
+            min: u64::MAX,
+            max: 0,
+        }
+    }
+}
+
+fn bucket_of(v: u64) -> usize {
+    if v < SUB {
+        return v as usize;
+    }
+    let e = 63 - v.leading_zeros();
+    let shift = e - SUB_BITS;
+    ((shift as u64 + 1) * SUB + ((v >> shift) - SUB)) as usize
+}
+
+/// The smallest value of bucket `i` and the bucket's width.
+fn bucket_range(i: usize) -> (u64, u64) {
+    let i = i as u64;
+    if i < SUB {
+        return (i, 1);
+    }
+    let shift = i / SUB - 1;
+    ((i % SUB + SUB) << shift, 1u64 << shift)
+}
+
+impl Histogram {
+    /// Records one value.
+    pub fn record(&mut self, v: u64) {
+        self.buckets[bucket_of(v)] += 1;
+        self.count += 1;
+        self.sum += u128::from(v);
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
+    }
+
+    /// Values recorded.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// Largest value recorded (0 when empty).
+    pub fn max(&self) -> u64 {
+        self.max
+    }
+
+    /// Smallest value recorded (0 when empty).
+    pub fn min(&self) -> u64 {
+        if self.count == 0 {
+            0
+        } else {
+            self.min
+        }
+    }
+
+    /// Mean (0 when empty).
+    pub fn mean(&self) -> f64 {
+        if self.count == 0 {
+            0.0
+        } else {
+            self.sum as f64 / self.count as f64
+        }
+    }
+
+    /// The value below which a fraction `q` (0..=1) of the values lie: the
+    /// middle of the bucket holding that rank, clamped to the observed
+    /// range. 0 when empty.
+    pub fn quantile(&self, q: f64) -> u64 {
+        if self.count == 0 {
+            return 0;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (i, &n) in self.buckets.iter().enumerate() {
+            seen += n;
+            if seen >= rank {
+                let (lo, w) = bucket_range(i);
+                return (lo + w / 2).clamp(self.min, self.max);
+            }
+        }
+        self.max
+    }
+
+    /// Adds another histogram's values.
+    pub fn merge(&mut self, other: &Histogram) {
+        for (a, b) in self.buckets.iter_mut().zip(&other.buckets) {
+            *a += b;
+        }
+        self.count += other.count;
+        self.sum += other.sum;
+        self.min = self.min.min(other.min);
+        self.max = self.max.max(other.max);
+    }
+
+    /// p50, p99 and max in one value.
+    pub fn summary(&self) -> LatencySummary {
+        LatencySummary {
+            count: self.count,
+            p50_ns: self.quantile(0.5),
+            p99_ns: self.quantile(0.99),
+            max_ns: self.max,
+        }
+    }
+}
+
+/// The few numbers of a histogram an operator reads.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LatencySummary {
+    /// Values.
+    pub count: u64,
+    /// Median, ns.
+    pub p50_ns: u64,
+    /// 99th percentile, ns.
+    pub p99_ns: u64,
+    /// Largest, ns.
+    pub max_ns: u64,
+}
+
+impl std::fmt::Display for LatencySummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "n={} p50={:.3}ms p99={:.3}ms max={:.3}ms",
+            self.count,
+            self.p50_ns as f64 / 1e6,
+            self.p99_ns as f64 / 1e6,
+            self.max_ns as f64 / 1e6
+        )
+    }
+}
+
+/// The pipeline's stages, each with a latency histogram.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// Scan end (last point's time) → scan handed to the synchronizer.
+    ScanToSync,
+    /// Scan end → every camera decided.
+    ScanToDecided,
+    /// One JPEG/YUYV decode into the sample.
+    Decode,
+    /// One camera's fusion (project, z-buffer, cloud).
+    Fuse,
+    /// Scan end → fused sample sent.
+    ScanToPublish,
+}
+
+impl Stage {
+    /// Every stage, in pipeline order.
+    pub const ALL: [Stage; 5] = [
+        Stage::ScanToSync,
+        Stage::ScanToDecided,
+        Stage::Decode,
+        Stage::Fuse,
+        Stage::ScanToPublish,
+    ];
+
+    /// Short name for logs and CSV.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::ScanToSync => "scan_to_sync",
+            Stage::ScanToDecided => "scan_to_decided",
+            Stage::Decode => "decode",
+            Stage::Fuse => "fuse",
+            Stage::ScanToPublish => "scan_to_publish",
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// Counters of a running pipeline.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Datagrams received from the LiDAR source.
+    pub packets: u64,
+    /// Datagrams the LiDAR stream rejected (malformed, bad timestamp).
+    pub bad_packets: u64,
+    /// Scans assembled (complete or not).
+    pub scans: u64,
+    /// Scans not synchronized because they were incomplete (first scan,
+    /// resets, end of stream).
+    pub incomplete_scans: u64,
+    /// Scans dropped because the synchronizer's queue was full.
+    pub scans_dropped: u64,
+    /// Camera frames seen by the synchronizer.
+    pub frames: u64,
+    /// Frame stamps dropped because the synchronizer's queue was full.
+    pub frames_dropped: u64,
+    /// Frames the synchronizer rejected (out of order).
+    pub frames_rejected: u64,
+    /// Synchronized scans dropped because the fusion queue was full.
+    pub jobs_dropped: u64,
+    /// Fused frames published.
+    pub published: u64,
+    /// Chosen frames that could not be decoded (overwritten or corrupt).
+    pub decode_errors: u64,
+    /// Fusion or publishing failures.
+    pub publish_errors: u64,
+    /// Camera decisions that were `Fresh`.
+    pub fresh: u64,
+    /// Camera decisions that were `Late`.
+    pub late: u64,
+    /// Camera decisions that were `Missing`.
+    pub missing: u64,
+    /// Events not delivered because the event channel was full.
+    pub events_dropped: u64,
+}
+
+macro_rules! atomic_counters {
+    ($($f:ident),* $(,)?) => {
+        #[derive(Debug, Default)]
+        struct AtomicCounters { $($f: AtomicU64,)* }
+        impl AtomicCounters {
+            fn snapshot(&self) -> Counters {
+                Counters { $($f: self.$f.load(Ordering::Relaxed),)* }
+            }
+        }
+        /// Which counter to bump.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        #[allow(non_camel_case_types, missing_docs)]
+        pub enum Counter { $($f,)* }
+        impl PipelineStats {
+            fn counter(&self, c: Counter) -> &AtomicU64 {
+                match c { $(Counter::$f => &self.counters.$f,)* }
+            }
+        }
+    };
+}
+
+atomic_counters!(
+    packets,
+    bad_packets,
+    scans,
+    incomplete_scans,
+    scans_dropped,
+    frames,
+    frames_dropped,
+    frames_rejected,
+    jobs_dropped,
+    published,
+    decode_errors,
+    publish_errors,
+    fresh,
+    late,
+    missing,
+    events_dropped,
+);
+
+/// Shared statistics: atomics for counters, a mutex per histogram (each is
+/// touched a few times per scan, so contention is nil).
+#[derive(Debug)]
+pub struct PipelineStats {
+    counters: AtomicCounters,
+    histograms: Vec<Mutex<Histogram>>,
+    per_camera_frames: Vec<AtomicU64>,
+}
+
+impl PipelineStats {
+    /// Statistics for `cameras` cameras.
+    pub fn new(cameras: usize) -> PipelineStats {
+        PipelineStats {
+            counters: AtomicCounters::default(),
+            histograms: Stage::ALL
+                .iter()
+                .map(|_| Mutex::new(Histogram::default()))
+                .collect(),
+            per_camera_frames: (0..cameras).map(|_| AtomicU64::new(0)).collect(),
+        }
+    }
+
+    /// Adds `n` to a counter.
+    pub fn add(&self, c: Counter, n: u64) {
+        self.counter(c).fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Adds 1 to a counter.
+    pub fn bump(&self, c: Counter) {
+        self.add(c, 1);
+    }
+
+    /// Counts a frame of `camera`.
+    pub fn camera_frame(&self, camera: usize) {
+        if let Some(a) = self.per_camera_frames.get(camera) {
+            a.fetch_add(1, Ordering::Relaxed);
+        }
+        self.bump(Counter::frames);
+    }
+
+    /// Frames seen per camera.
+    pub fn camera_frames(&self) -> Vec<u64> {
+        self.per_camera_frames
+            .iter()
+            .map(|a| a.load(Ordering::Relaxed))
+            .collect()
+    }
+
+    /// Records a latency of `stage`.
+    pub fn record(&self, stage: Stage, ns: u64) {
+        // A poisoned histogram only means a panicking recorder; its data is
+        // still plain numbers.
+        let mut h = match self.histograms[stage.index()].lock() {
+            Ok(h) => h,
+            Err(p) => p.into_inner(),
+        };
+        h.record(ns);
+    }
+
+    /// A copy of one stage's histogram.
+    pub fn histogram(&self, stage: Stage) -> Histogram {
+        match self.histograms[stage.index()].lock() {
+            Ok(h) => h.clone(),
+            Err(p) => p.into_inner().clone(),
+        }
+    }
+
+    /// The counters now.
+    pub fn counters(&self) -> Counters {
+        self.counters.snapshot()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buckets_are_contiguous_and_cover_their_values() {
+        let mut last = None;
+        for v in (0..100_000u64).chain([1 << 40, u64::MAX / 3, u64::MAX]) {
+            let b = bucket_of(v);
+            let (lo, w) = bucket_range(b);
+            assert!(lo <= v && v - lo < w, "v={v} bucket {b} = [{lo}, +{w})");
+            if let Some(l) = last {
+                assert!(b == l || b == l + 1 || v > 100_000, "jump at {v}");
+            }
+            last = Some(b);
+        }
+    }
+
+    #[test]
+    fn quantiles_within_three_percent() {
+        let mut h = Histogram::default();
+        for v in 1..=10_000u64 {
+            h.record(v * 1_000);
+        }
+        let p50 = h.quantile(0.5) as f64;
+        let p99 = h.quantile(0.99) as f64;
+        assert!((p50 / 5_000_000.0 - 1.0).abs() < 0.03, "p50 {p50}");
+        assert!((p99 / 9_900_000.0 - 1.0).abs() < 0.03, "p99 {p99}");
+        assert_eq!(h.max(), 10_000_000);
+        assert_eq!(h.min(), 1_000);
+        assert_eq!(Histogram::default().quantile(0.5), 0);
+    }
+
+    #[test]
+    fn counters_and_merge() {
+        let s = PipelineStats::new(2);
+        s.bump(Counter::scans);
+        s.add(Counter::packets, 5);
+        s.camera_frame(1);
+        let c = s.counters();
+        assert_eq!((c.scans, c.packets, c.frames), (1, 5, 1));
+        assert_eq!(s.camera_frames(), vec![0, 1]);
+        let mut a = Histogram::default();
+        a.record(10);
+        let mut b = Histogram::default();
+        b.record(1000);
+        a.merge(&b);
+        assert_eq!((a.count(), a.min(), a.max()), (2, 10, 1000));
+    }
+}
