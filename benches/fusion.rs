@@ -1,7 +1,9 @@
-//! Fusion of one VLP-16-like scan into the six 640×480 views of the shipped
-//! rig (JPEG decode excluded: the RGB layer is left as it is), with both
-//! depth-clearing strategies and with the colored cloud; and the
-//! synchronizer's per-scan work for six cameras.
+//! Fusion of one VLP-16 scan into the six 640×480 views of the shipped rig
+//! (JPEG decode excluded: the RGB layer is left as it is), with both
+//! depth-clearing strategies and with the colored cloud, for a real capture
+//! and for a synthetic worst case; and the synchronizer's per-scan work for
+//! six cameras. Issue 4's target: `capture/six_views_tracked_clear` ≤ 1 ms
+//! median.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use hydraview::fusion::{
@@ -12,7 +14,8 @@ use hydraview::projection::CameraModel;
 use hydraview::rig::Rig;
 use hydraview::roi::Roi;
 use hydraview::sync::{FrameStamp, SyncConfig, Synchronizer};
-use velodyne::Point;
+use velodyne::pcap::read_udp_file;
+use velodyne::{Decoder, DecoderConfig, Point};
 
 const LAYERS: [LayerKind; 5] = [
     LayerKind::Rgb,
@@ -53,6 +56,35 @@ fn scan() -> Vec<Point> {
     pts
 }
 
+/// The VLP-16 capture of the shared reference data (one revolution and a
+/// bit, 31 630 points in firing order), decoded with packet stamps 1.327 ms
+/// apart: what a real scan looks like to fusion, ranges coherent from one
+/// firing to the next.
+fn capture_scan() -> Vec<Point> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/velodyne/vlp16_strongest.pcap"
+    );
+    let datagrams = match read_udp_file(path) {
+        Ok(d) => d,
+        Err(e) => panic!("bench needs the reference capture {path}: {e}"),
+    };
+    let mut decoder = Decoder::new(DecoderConfig::default());
+    let mut pts = Vec::with_capacity(datagrams.len() * 384);
+    for (i, d) in datagrams
+        .iter()
+        .filter(|d| d.payload.len() == 1206)
+        .enumerate()
+    {
+        let stamp = 1_000_000_000 + i as u64 * 1_327_000;
+        if let Err(e) = decoder.decode(&d.payload, stamp, &mut pts) {
+            panic!("{path}: data packet {i}: {e}");
+        }
+    }
+    assert!(pts.len() > 30_000, "{path}: only {} points", pts.len());
+    pts
+}
+
 fn rig() -> Rig {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.toml");
     match Rig::load(std::path::Path::new(path)) {
@@ -61,144 +93,228 @@ fn rig() -> Rig {
     }
 }
 
-/// With `HYDRAVIEW_BENCH_MIN=1`, also prints the minimum and median of 300
-/// single runs: on a shared machine the minimum is the run nobody
-/// preempted, closer to the real cost than criterion's mean.
-fn min_median(name: &str, mut f: impl FnMut() -> usize) {
-    if std::env::var_os("HYDRAVIEW_BENCH_MIN").is_none() {
-        return;
-    }
-    let mut t: Vec<std::time::Duration> = (0..300)
-        .map(|_| {
-            let s = std::time::Instant::now();
-            black_box(f());
-            s.elapsed()
-        })
-        .collect();
-    t.sort();
-    eprintln!("{name}: min {:?}, median {:?}", t[0], t[t.len() / 2]);
+/// Knobs for measuring outside criterion, read once.
+///
+/// - `HYDRAVIEW_BENCH_MIN=1`: also print the minimum and median of 300
+///   single runs; on a shared machine the minimum is the run nobody
+///   preempted, closer to the real cost than criterion's mean.
+/// - `HYDRAVIEW_BENCH_ITERS=n`: run each case `n` times, untimed, and skip
+///   criterion: for `valgrind --tool=callgrind`, whose instruction count
+///   per scan is `(Ir(n) − Ir(0)) / n`.
+/// - `HYDRAVIEW_BENCH_ONLY=text`: only the cases whose name contains it.
+struct Knobs {
+    min_median: bool,
+    iters: Option<usize>,
+    only: Option<String>,
 }
 
-fn bench_fusion(c: &mut Criterion) {
+impl Knobs {
+    fn from_env() -> Knobs {
+        let iters = std::env::var("HYDRAVIEW_BENCH_ITERS").ok().map(|v| {
+            v.parse()
+                .unwrap_or_else(|e| panic!("HYDRAVIEW_BENCH_ITERS={v}: {e}"))
+        });
+        Knobs {
+            min_median: std::env::var_os("HYDRAVIEW_BENCH_MIN").is_some(),
+            iters,
+            only: std::env::var("HYDRAVIEW_BENCH_ONLY").ok(),
+        }
+    }
+
+    fn wants(&self, name: &str) -> bool {
+        self.only.as_deref().is_none_or(|o| name.contains(o))
+    }
+
+    /// Runs one case the ways asked for; `false` when criterion should skip
+    /// it.
+    fn run(&self, name: &str, f: &mut dyn FnMut() -> usize) -> bool {
+        if !self.wants(name) {
+            return false;
+        }
+        if let Some(n) = self.iters {
+            for _ in 0..n {
+                black_box(f());
+            }
+            return false;
+        }
+        if self.min_median {
+            let mut t: Vec<std::time::Duration> = (0..300)
+                .map(|_| {
+                    let s = std::time::Instant::now();
+                    black_box(f());
+                    s.elapsed()
+                })
+                .collect();
+            t.sort();
+            eprintln!("{name}: min {:?}, median {:?}", t[0], t[t.len() / 2]);
+        }
+        true
+    }
+}
+
+/// Everything one scan's fusion needs, prepared once.
+struct Rigged {
+    models: Vec<CameraModel>,
+    rois: Vec<Roi>,
+    filters: Vec<AzimuthFilter>,
+    layout: FusedLayout,
+}
+
+fn rigged() -> Rigged {
     let rig = rig();
-    let models: Vec<CameraModel> = rig.cameras.iter().map(CameraModel::new).collect();
     let rois: Vec<Roi> = rig
         .cameras
         .iter()
         .map(|cam| Roi::of_camera(cam, 10.0))
         .collect();
     let sizes: Vec<(u32, u32)> = rig.cameras.iter().map(|c| (c.width, c.height)).collect();
-    let layout = FusedLayout::new(&sizes, &LAYERS).expect("layout of the shipped rig");
-    let pts = scan();
+    Rigged {
+        models: rig.cameras.iter().map(CameraModel::new).collect(),
+        filters: rois.iter().map(AzimuthFilter::new).collect(),
+        rois,
+        layout: FusedLayout::new(&sizes, &LAYERS).expect("layout of the shipped rig"),
+    }
+}
+
+fn bench_fusion(c: &mut Criterion) {
+    let knobs = Knobs::from_env();
+    let r = rigged();
     let frame_time = 1_050_000_000u64;
-    let mut buf = layout.allocate();
-    let mut written: Vec<Vec<u32>> = vec![Vec::new(); models.len()];
-    let mut cloud: Vec<ColoredPoint> = Vec::with_capacity(64_000);
-
-    let filters: Vec<AzimuthFilter> = rois.iter().map(AzimuthFilter::new).collect();
-    let per_cam: Vec<Vec<Point>> = filters
-        .iter()
-        .map(|f| {
-            pts.iter()
-                .copied()
-                .filter(|p| f.contains(p.x, p.y))
-                .collect()
-        })
-        .collect();
-
     let mut group = c.benchmark_group("fusion");
-    let mut case = |name: &str, f: &mut dyn FnMut() -> usize| {
-        min_median(name, &mut *f);
-        group.bench_function(name, |b| b.iter(&mut *f));
-    };
-    case("six_views_fill_clear", &mut || {
-        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-        let mut n = 0;
-        for (i, v) in views.iter_mut().enumerate() {
-            let opts = FuseOptions::default();
-            n += fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
+    // The capture is the headline (a real scan); the synthetic scan with
+    // independent random ranges is the worst case for the z-buffer's
+    // memory traffic (every point's pixel row jumps with its parallax).
+    for (scan_name, pts) in [("capture", capture_scan()), ("random_ranges", scan())] {
+        let mut buf = r.layout.allocate();
+        let mut written: Vec<Vec<u32>> = vec![Vec::new(); r.models.len()];
+        let mut cloud: Vec<ColoredPoint> = Vec::with_capacity(64_000);
+        let per_cam: Vec<Vec<Point>> = r
+            .filters
+            .iter()
+            .map(|f| {
+                pts.iter()
+                    .copied()
+                    .filter(|p| f.contains(p.x, p.y))
+                    .collect()
+            })
+            .collect();
+        let mut case = |name: &str, f: &mut dyn FnMut() -> usize| {
+            let name = format!("{scan_name}/{name}");
+            if knobs.run(&name, &mut *f) {
+                group.bench_function(name, |b| b.iter(&mut *f));
+            }
+        };
+        case("six_views_fill_clear", &mut || {
+            let mut views = r.layout.split_mut(buf.as_bytes_mut()).expect("views");
+            let mut n = 0;
+            for (i, v) in views.iter_mut().enumerate() {
+                let opts = FuseOptions::default();
+                n += fuse_camera_with(
+                    &r.models[i],
+                    &r.rois[i],
+                    black_box(&pts),
+                    frame_time,
+                    v,
+                    opts,
+                )
                 .expect("fuse")
                 .new_pixels;
-        }
-        n
-    });
-    // Start from a clean buffer so the tracked lists describe it.
-    buf.as_bytes_mut().fill(0);
-    case("six_views_tracked_clear", &mut || {
-        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-        let mut n = 0;
-        for (i, v) in views.iter_mut().enumerate() {
-            let opts = FuseOptions {
-                clear: DepthClear::Tracked(&mut written[i]),
-                cloud: None,
-            };
-            n += fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
+            }
+            n
+        });
+        // Start from a clean buffer so the tracked lists describe it.
+        buf.as_bytes_mut().fill(0);
+        case("six_views_tracked_clear", &mut || {
+            let mut views = r.layout.split_mut(buf.as_bytes_mut()).expect("views");
+            let mut n = 0;
+            for (i, v) in views.iter_mut().enumerate() {
+                let opts = FuseOptions {
+                    clear: DepthClear::Tracked(&mut written[i]),
+                    cloud: None,
+                };
+                n += fuse_camera_with(
+                    &r.models[i],
+                    &r.rois[i],
+                    black_box(&pts),
+                    frame_time,
+                    v,
+                    opts,
+                )
                 .expect("fuse")
                 .new_pixels;
-        }
-        n
-    });
-    case("six_views_tracked_clear_with_cloud", &mut || {
-        cloud.clear();
-        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-        for (i, v) in views.iter_mut().enumerate() {
-            let opts = FuseOptions {
-                clear: DepthClear::Tracked(&mut written[i]),
-                cloud: Some(CloudOut {
-                    camera: i as u8,
-                    points: &mut cloud,
-                }),
-            };
-            fuse_camera_with(&models[i], &rois[i], black_box(&pts), frame_time, v, opts)
+            }
+            n
+        });
+        case("six_views_tracked_clear_with_cloud", &mut || {
+            cloud.clear();
+            let mut views = r.layout.split_mut(buf.as_bytes_mut()).expect("views");
+            for (i, v) in views.iter_mut().enumerate() {
+                let opts = FuseOptions {
+                    clear: DepthClear::Tracked(&mut written[i]),
+                    cloud: Some(CloudOut {
+                        camera: i as u8,
+                        points: &mut cloud,
+                    }),
+                };
+                fuse_camera_with(
+                    &r.models[i],
+                    &r.rois[i],
+                    black_box(&pts),
+                    frame_time,
+                    v,
+                    opts,
+                )
                 .expect("fuse");
-        }
-        cloud.len()
-    });
-    // What the pipeline feeds: each camera's sector of the scan, already
-    // cut by the scan assembler, so the ROI test passes almost everything.
-    case("six_views_tracked_clear_presectored", &mut || {
-        let mut views = layout.split_mut(buf.as_bytes_mut()).expect("views");
-        let mut n = 0;
-        for (i, v) in views.iter_mut().enumerate() {
-            let opts = FuseOptions {
-                clear: DepthClear::Tracked(&mut written[i]),
-                cloud: None,
-            };
-            n += fuse_camera_with(
-                &models[i],
-                &rois[i],
-                black_box(&per_cam[i]),
-                frame_time,
-                v,
-                opts,
-            )
-            .expect("fuse")
-            .new_pixels;
-        }
-        n
-    });
-    // The parts, to see where the time goes: Formula 8 over the whole scan
-    // per camera, then projection of what passes it.
-    case("six_views_azimuth_filter_only", &mut || {
-        let mut n = 0usize;
-        for f in &filters {
-            n += black_box(&pts)
-                .iter()
-                .filter(|p| f.contains(p.x, p.y))
-                .count();
-        }
-        n
-    });
-    case("six_views_project_only", &mut || {
-        let mut n = 0usize;
-        for (m, cam_pts) in models.iter().zip(&per_cam) {
-            n += black_box(cam_pts)
-                .iter()
-                .filter_map(|p| m.project([p.x, p.y, p.z]))
-                .count();
-        }
-        n
-    });
+            }
+            cloud.len()
+        });
+        // Each camera's sector of the scan already cut out (what the scan
+        // assembler's sector API hands over), so the ROI test passes almost
+        // everything.
+        case("six_views_tracked_clear_presectored", &mut || {
+            let mut views = r.layout.split_mut(buf.as_bytes_mut()).expect("views");
+            let mut n = 0;
+            for (i, v) in views.iter_mut().enumerate() {
+                let opts = FuseOptions {
+                    clear: DepthClear::Tracked(&mut written[i]),
+                    cloud: None,
+                };
+                n += fuse_camera_with(
+                    &r.models[i],
+                    &r.rois[i],
+                    black_box(&per_cam[i]),
+                    frame_time,
+                    v,
+                    opts,
+                )
+                .expect("fuse")
+                .new_pixels;
+            }
+            n
+        });
+        // The parts, to see where the time goes: Formula 8 over the whole
+        // scan per camera, then projection of what passes it.
+        case("six_views_azimuth_filter_only", &mut || {
+            let mut n = 0usize;
+            for f in &r.filters {
+                n += black_box(&pts)
+                    .iter()
+                    .filter(|p| f.contains(p.x, p.y))
+                    .count();
+            }
+            n
+        });
+        case("six_views_project_only", &mut || {
+            let mut n = 0usize;
+            for (m, cam_pts) in r.models.iter().zip(&per_cam) {
+                n += black_box(cam_pts)
+                    .iter()
+                    .filter_map(|p| m.project([p.x, p.y, p.z]))
+                    .count();
+            }
+            n
+        });
+    }
     group.finish();
 }
 
@@ -242,8 +358,9 @@ fn bench_sync(c: &mut Criterion) {
         let s = sync.poll(t).expect("all six decided");
         s.decisions.len()
     };
-    min_median("sync/six_cameras_per_scan", &mut one_scan);
-    c.bench_function("sync/six_cameras_per_scan", |b| b.iter(&mut one_scan));
+    if Knobs::from_env().run("sync/six_cameras_per_scan", &mut one_scan) {
+        c.bench_function("sync/six_cameras_per_scan", |b| b.iter(&mut one_scan));
+    }
 }
 
 criterion_group!(benches, bench_fusion, bench_sync);
