@@ -32,6 +32,10 @@ enum Command {
     Sim(cli::sim::Args),
     /// Subscribe to the fused frames: one line per frame, optional overlay PNGs.
     View(cli::view::Args),
+    /// Replay the fixture through the whole pipeline, subscribe, write demo-out/.
+    Demo(cli::demo::Args),
+    /// The vehicle daemon: run the pipeline from a config file under systemd.
+    Run(cli::run::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -53,6 +57,8 @@ fn main() -> std::process::ExitCode {
         Command::Grab(args) => cli::grab::run(args),
         Command::Sim(args) => cli::sim::run(args),
         Command::View(args) => cli::view::run(args),
+        Command::Demo(args) => cli::demo::run(args),
+        Command::Run(args) => cli::run::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
