@@ -42,6 +42,7 @@ use std::time::Duration;
 
 pub use channels::Overflow;
 pub use record::RecordError;
+pub use sources::ReplayClock;
 pub use stats::{Counter, Counters, Histogram, LatencySummary, PipelineStats, Stage};
 
 use crate::rig::Rig;
@@ -137,7 +138,7 @@ impl PipelineConfig {
             sync: SyncConfig::default(),
             workers: 0,
             lidar_delay_ns: 0,
-            ring_frames: 8,
+            ring_frames: 16,
             publish_points: true,
             heartbeat: Duration::from_secs(1),
             queue: 2,
@@ -232,6 +233,8 @@ pub struct Summary {
     pub shared_memory_bytes: u64,
     /// Wall time of the run, ns.
     pub elapsed_ns: u64,
+    /// For a replay, how its recording clock was mapped onto now.
+    pub replay_clock: Option<ReplayClock>,
 }
 
 /// Why the pipeline could not start or had to stop.

@@ -46,6 +46,7 @@ pub(super) struct Running {
     last_packet_ns: Arc<AtomicU64>,
     shared_memory_bytes: u64,
     started_ns: u64,
+    replay_clock: Option<ReplayClock>,
 }
 
 /// Sets everything up and starts it.
@@ -270,6 +271,7 @@ pub(super) async fn start(
         last_packet_ns,
         shared_memory_bytes,
         started_ns,
+        replay_clock: clock,
     })
 }
 
@@ -445,6 +447,7 @@ impl Running {
             camera_frames: self.stats.camera_frames(),
             shared_memory_bytes: self.shared_memory_bytes,
             elapsed_ns: monotonic_ns() - self.started_ns,
+            replay_clock: self.replay_clock,
         })
     }
 

@@ -300,7 +300,13 @@ pub(super) fn camera_inputs(
             PixelFormat::Mjpg => CamFormat::Mjpeg,
             PixelFormat::Yuyv => CamFormat::Yuyv,
         };
-        let frame_bytes = (cam.width as usize) * (cam.height as usize) * 3;
+        // Initial slot size: YUYV is 2 bytes a pixel; a JPEG rarely
+        // passes 1 (slots grow if one does).
+        let pixels = (cam.width as usize) * (cam.height as usize);
+        let frame_bytes = match format {
+            CamFormat::Yuyv => pixels * 2,
+            CamFormat::Mjpeg => pixels,
+        };
         let ring = Arc::new(FrameRing::new(ring_frames.max(2), frame_bytes));
         let (opener, shift_ns, start_at_ns) = match source {
             CameraSource::V4l2 => {

@@ -1,0 +1,419 @@
+//! `hydraview demo`: the whole system on the fixture recording, with no
+//! arguments and no config. The pcap is replayed over loopback UDP and the
+//! camera recordings through the camera replay source, in real time; the
+//! fused frames go out on iceoryx2 under a prefix unique to this run; a
+//! `hydraview view` in a second process receives them and draws the
+//! panoramas. Everything lands in `demo-out/`:
+//!
+//! - `snapshots/panorama_*.png`, `cam*_*.png`: what the subscriber saw,
+//!   points drawn red near, green far;
+//! - `sync.csv`: per scan and camera the target time, the chosen frame's
+//!   time (pipeline clock and recording clock), gap, threshold and status;
+//! - `sync_gaps.png`: the gaps per camera over scans (paper Figs. 13–14);
+//! - `latency.csv` + `latency.txt`: per-stage latencies of the daemon and
+//!   the subscriber's end-to-end latency;
+//! - `view.log`: the subscriber's one line per frame.
+
+use std::fmt::Write as _;
+use std::io::{BufRead, Write as _};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use hydraview::pipeline::{
+    self, CameraSource, LidarSource, PipelineConfig, PipelineEvent, PublishedFrame, ReplayRate,
+    Summary,
+};
+use hydraview::rig::Rig;
+use hydraview::sync::SyncStatus;
+
+use super::demo_plot::{write_gap_plot, Series};
+
+/// Arguments of `hydraview demo`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The recording to replay (default: the repository's `fixtures/demo`).
+    #[arg(long)]
+    pub fixture: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "demo-out")]
+    pub out: PathBuf,
+    /// Service prefix (default `hydraview-demo-<pid>`, unique per run).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// Do not start the subscriber process.
+    #[arg(long)]
+    pub no_subscriber: bool,
+    /// Subscriber writes snapshots of every N-th frame.
+    #[arg(long, default_value_t = 1)]
+    pub snapshot_every: u64,
+}
+
+/// Finds the fixture: `--fixture`, else `fixtures/demo` under the working
+/// directory, else under the source tree this binary was built from.
+fn fixture_dir(arg: Option<PathBuf>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = arg {
+        return Ok(p);
+    }
+    let candidates = [
+        PathBuf::from("fixtures/demo"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/demo"),
+    ];
+    candidates
+        .iter()
+        .find(|p| p.join("rig.toml").is_file())
+        .cloned()
+        .with_context(|| {
+            "fixture recording fixtures/demo not found (run from the repository root, or pass \
+             --fixture DIR; regenerate with `hydraview sim --out fixtures/demo --duration 3 \
+             --seed 1 --image-scale 0.5`)"
+        })
+}
+
+/// The rig's constant LiDAR delay: the simulator notes it in
+/// `truth/sim.toml` (packet duration + link latency); a real rig measures it.
+fn lidar_delay_ns(fixture: &Path) -> u64 {
+    let Ok(text) = std::fs::read_to_string(fixture.join("truth/sim.toml")) else {
+        return 0;
+    };
+    let Ok(v) = text.parse::<toml::Table>() else {
+        return 0;
+    };
+    let get = |k: &str| v.get(k).and_then(|x| x.as_integer()).unwrap_or(0).max(0) as u64;
+    get("packet_interval_ns") + get("latency_ns")
+}
+
+/// Runs the demo.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let fixture = fixture_dir(args.fixture)?;
+    let rig_path = fixture.join("rig.toml");
+    let rig = Rig::load(&rig_path).with_context(|| format!("loading {}", rig_path.display()))?;
+    let pcap = fixture.join("lidar.pcap");
+    let prefix = args
+        .prefix
+        .unwrap_or_else(|| format!("hydraview-demo-{}", std::process::id()));
+    let out = args.out;
+    let snapshots = out.join("snapshots");
+    std::fs::create_dir_all(&snapshots)
+        .with_context(|| format!("creating {}", snapshots.display()))?;
+    let expected_scans = expected_scans(&pcap, rig.lidar.rpm)?;
+
+    let mut config = PipelineConfig::new(
+        rig.clone(),
+        LidarSource::Pcap {
+            path: pcap,
+            rate: ReplayRate::RealTime,
+        },
+        CameraSource::Recording {
+            dir: fixture.join("cameras"),
+            rate: ReplayRate::RealTime,
+        },
+    );
+    config.prefix = prefix.clone();
+    config.lidar_delay_ns = lidar_delay_ns(&fixture);
+    config.heartbeat = Duration::from_millis(250);
+
+    let mut viewer = if args.no_subscriber {
+        None
+    } else {
+        Some(spawn_viewer(
+            &prefix,
+            &out,
+            &snapshots,
+            args.snapshot_every,
+        )?)
+    };
+
+    let (tx, rx) = crossbeam_channel::bounded(1024);
+    let stop = Arc::new(AtomicBool::new(false));
+    let pipeline = std::thread::Builder::new()
+        .name("hv-demo-pipeline".to_owned())
+        .spawn(move || pipeline::run_blocking(config, stop, Some(tx)))
+        .context("starting the pipeline thread")?;
+
+    let mut frames: Vec<PublishedFrame> = Vec::new();
+    let started = Instant::now();
+    for ev in rx.iter() {
+        match ev {
+            PipelineEvent::Published(f) => {
+                frames.push(f);
+                progress(frames.len(), expected_scans, &frames, started);
+            }
+            _ => {}
+        }
+    }
+    eprintln!();
+    let summary = match pipeline.join() {
+        Ok(r) => r.context("pipeline")?,
+        Err(_) => anyhow::bail!("the pipeline thread panicked"),
+    };
+    let clock = summary.replay_clock.map(|c| (c.origin_ns, c.start_ns));
+    let last_scan = frames.last().map(|f| f.scan_seq);
+    let view_lines = match viewer.as_mut() {
+        Some(v) => finish_viewer(v, &out.join("view.log"), last_scan)?,
+        None => Vec::new(),
+    };
+
+    write_sync_csv(&out.join("sync.csv"), &rig, &frames, clock)?;
+    write_plot(&out.join("sync_gaps.png"), &rig, &frames)?;
+    let report = latency_report(&summary, &view_lines);
+    std::fs::write(out.join("latency.txt"), &report)
+        .with_context(|| format!("writing {}", out.join("latency.txt").display()))?;
+    write_latency_csv(&out.join("latency.csv"), &summary, &view_lines)?;
+    eprint!("{report}");
+    eprintln!(
+        "demo: {} fused frames published, {} received by the subscriber; output in {}",
+        frames.len(),
+        view_lines.len(),
+        out.display()
+    );
+    if frames.is_empty() {
+        anyhow::bail!("no fused frame was published");
+    }
+    if !args.no_subscriber && view_lines.is_empty() {
+        anyhow::bail!(
+            "the subscriber received no frame (see {})",
+            out.join("view.log").display()
+        );
+    }
+    Ok(())
+}
+
+/// Scans the capture spans: its duration over a revolution.
+fn expected_scans(pcap: &Path, rpm: f64) -> anyhow::Result<usize> {
+    let d = velodyne::pcap::read_udp_file(pcap)
+        .with_context(|| format!("reading {}", pcap.display()))?;
+    let span = velodyne::replay::CaptureSpan::of(d.iter().map(|d| d.ts_ns))
+        .with_context(|| format!("{}: no timed packets", pcap.display()))?;
+    let rev = 60e9 / rpm.max(1.0);
+    Ok((((span.last_ns - span.first_ns) as f64 / rev).floor() as usize).max(1))
+}
+
+fn progress(done: usize, total: usize, frames: &[PublishedFrame], started: Instant) {
+    let width = 30;
+    let filled = (done * width / total.max(1)).min(width);
+    let (mut fresh, mut late, mut missing) = (0, 0, 0);
+    for d in frames.iter().flat_map(|f| &f.decisions) {
+        match d.status {
+            SyncStatus::Fresh => fresh += 1,
+            SyncStatus::Late => late += 1,
+            SyncStatus::Missing => missing += 1,
+        }
+    }
+    eprint!(
+        "\r[{}{}] {done}/{total} scans  {:.1} s  fresh {fresh} late {late} missing {missing} ",
+        "#".repeat(filled),
+        ".".repeat(width - filled),
+        started.elapsed().as_secs_f64()
+    );
+}
+
+fn spawn_viewer(prefix: &str, out: &Path, snapshots: &Path, every: u64) -> anyhow::Result<Child> {
+    let exe = std::env::current_exe().context("locating the hydraview binary")?;
+    let log = std::fs::File::create(out.join("view.stderr"))
+        .with_context(|| format!("creating {}", out.join("view.stderr").display()))?;
+    Command::new(exe)
+        .args([
+            "view",
+            "--prefix",
+            prefix,
+            "--wait",
+            "20",
+            "--timeout",
+            "30",
+            "--checksum",
+        ])
+        .arg("--snapshot")
+        .arg(snapshots)
+        .args(["--snapshot-every", &every.max(1).to_string()])
+        .stdout(Stdio::piped())
+        .stderr(log)
+        .spawn()
+        .context("starting `hydraview view`")
+}
+
+/// Reads the viewer's lines until it has shown `last_scan` (or 5 s pass),
+/// then stops it; writes them to `log`.
+fn finish_viewer(
+    child: &mut Child,
+    log: &Path,
+    last_scan: Option<u64>,
+) -> anyhow::Result<Vec<String>> {
+    let stdout = child.stdout.take().context("viewer stdout")?;
+    let (tx, rx) = crossbeam_channel::unbounded();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut lines = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let last = last_scan.map(|s| format!(" scan={s} "));
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(line) => {
+                let done = last.as_ref().is_some_and(|l| line.contains(l.as_str()));
+                lines.push(line);
+                if done {
+                    break;
+                }
+            }
+            Err(_) => break,
+        }
+    }
+    // The viewer would wait for more frames; it has all there are.
+    let _ = child.kill();
+    let _ = child.wait();
+    lines.extend(rx.try_iter());
+    let mut f =
+        std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+    for l in &lines {
+        writeln!(f, "{l}")?;
+    }
+    Ok(lines)
+}
+
+fn status_name(s: SyncStatus) -> &'static str {
+    match s {
+        SyncStatus::Fresh => "fresh",
+        SyncStatus::Late => "late",
+        SyncStatus::Missing => "missing",
+    }
+}
+
+fn write_sync_csv(
+    path: &Path,
+    rig: &Rig,
+    frames: &[PublishedFrame],
+    clock: Option<(u64, u64)>,
+) -> anyhow::Result<()> {
+    let mut s = String::from(
+        "scan_seq,camera,name,target_ns,frame_seq,frame_time_ns,recording_frame_ns,gap_ms,threshold_ms,status\n",
+    );
+    for f in frames {
+        for d in &f.decisions {
+            let name = rig.cameras.get(d.camera).map_or("?", |c| c.name.as_str());
+            let (seq, t, rec) = match d.frame {
+                Some(fr) => {
+                    let rec = clock.map_or(String::new(), |(origin, start)| {
+                        (i128::from(fr.time_ns) - i128::from(start) + i128::from(origin))
+                            .to_string()
+                    });
+                    (fr.seq.to_string(), fr.time_ns.to_string(), rec)
+                }
+                None => (String::new(), String::new(), String::new()),
+            };
+            writeln!(
+                s,
+                "{},{},{},{},{},{},{},{:.3},{:.3},{}",
+                f.scan_seq,
+                d.camera,
+                name,
+                d.target_ns,
+                seq,
+                t,
+                rec,
+                d.gap_ns as f64 / 1e6,
+                d.threshold_ns as f64 / 1e6,
+                status_name(d.status)
+            )?;
+        }
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+fn write_plot(path: &Path, rig: &Rig, frames: &[PublishedFrame]) -> anyhow::Result<()> {
+    let series: Vec<Series> = (0..rig.cameras.len())
+        .map(|c| {
+            let ds: Vec<_> = frames
+                .iter()
+                .enumerate()
+                .filter_map(|(i, f)| f.decisions.iter().find(|d| d.camera == c).map(|d| (i, d)))
+                .collect();
+            let thr = ds.iter().map(|(_, d)| d.threshold_ns as f64).sum::<f64>()
+                / ds.len().max(1) as f64
+                / 1e6;
+            Series {
+                points: ds
+                    .iter()
+                    .filter(|(_, d)| d.frame.is_some())
+                    .map(|(i, d)| (*i as f64, d.gap_ns as f64 / 1e6))
+                    .collect(),
+                threshold_ms: thr,
+            }
+        })
+        .collect();
+    write_gap_plot(path, &series)
+}
+
+/// `latency_ms=` of each viewer line.
+fn viewer_latencies_ns(lines: &[String]) -> Vec<u64> {
+    lines
+        .iter()
+        .filter_map(|l| {
+            let v = l
+                .split_whitespace()
+                .find_map(|w| w.strip_prefix("latency_ms="))?;
+            v.parse::<f64>().ok().map(|ms| (ms * 1e6) as u64)
+        })
+        .collect()
+}
+
+fn latency_report(summary: &Summary, lines: &[String]) -> String {
+    let mut s = String::from("latency (daemon stages, from the scan's last point):\n");
+    for (stage, l) in &summary.stages {
+        let _ = writeln!(s, "  {:<16} {l}", stage.name());
+    }
+    let mut h = pipeline::Histogram::default();
+    for v in viewer_latencies_ns(lines) {
+        h.record(v);
+    }
+    let _ = writeln!(s, "  {:<16} {}", "subscriber", h.summary());
+    let c = summary.counters;
+    let _ = writeln!(
+        s,
+        "counters: packets {} scans {} published {} fresh {} late {} missing {} dropped (scans {}, jobs {}, frames {}) decode errors {}",
+        c.packets, c.scans, c.published, c.fresh, c.late, c.missing, c.scans_dropped,
+        c.jobs_dropped, c.frames_dropped, c.decode_errors
+    );
+    let _ = writeln!(
+        s,
+        "shared memory of the publishers: {:.1} MB",
+        summary.shared_memory_bytes as f64 / 1e6
+    );
+    s
+}
+
+fn write_latency_csv(path: &Path, summary: &Summary, lines: &[String]) -> anyhow::Result<()> {
+    let mut s = String::from("stage,count,p50_ms,p99_ms,max_ms\n");
+    let mut rows: Vec<(String, pipeline::LatencySummary)> = summary
+        .stages
+        .iter()
+        .map(|(st, l)| (st.name().to_owned(), *l))
+        .collect();
+    let mut h = pipeline::Histogram::default();
+    for v in viewer_latencies_ns(lines) {
+        h.record(v);
+    }
+    rows.push(("subscriber".to_owned(), h.summary()));
+    for (name, l) in rows {
+        writeln!(
+            s,
+            "{name},{},{:.3},{:.3},{:.3}",
+            l.count,
+            l.p50_ns as f64 / 1e6,
+            l.p99_ns as f64 / 1e6,
+            l.max_ns as f64 / 1e6
+        )?;
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
