@@ -61,11 +61,28 @@ fn views() -> Vec<Pose> {
 }
 
 fn fully_visible(corners: &[Option<[f64; 2]>], margin: f64) -> bool {
+    fully_visible_in(corners, margin, W, H)
+}
+
+fn fully_visible_in(corners: &[Option<[f64; 2]>], margin: f64, w: u32, h: u32) -> bool {
     corners.iter().all(|c| {
         c.is_some_and(|p| {
-            p[0] > margin && p[1] > margin && p[0] < W as f64 - margin && p[1] < H as f64 - margin
+            p[0] > margin && p[1] > margin && p[0] < w as f64 - margin && p[1] < h as f64 - margin
         })
     })
+}
+
+/// Worst corner distance, pixels, under whichever of the two labellings of
+/// a 180°-symmetric board matches.
+fn worst_corner_px(found: &[[f64; 2]], truth_px: &[Option<[f64; 2]>]) -> f64 {
+    let worst = |it: &mut dyn Iterator<Item = &Option<[f64; 2]>>| {
+        found
+            .iter()
+            .zip(it)
+            .map(|(f, t)| t.map_or(f64::INFINITY, |t| (f[0] - t[0]).hypot(f[1] - t[1])))
+            .fold(0.0, f64::max)
+    };
+    worst(&mut truth_px.iter()).min(worst(&mut truth_px.iter().rev()))
 }
 
 #[test]
@@ -174,4 +191,83 @@ fn partly_visible_or_missing_board_is_rejected_not_misread() {
         &style,
     );
     assert!(find_corners(&img, &b, &DetectOptions::default()).is_err());
+}
+
+#[test]
+fn vga_views_with_large_squares_are_found_and_recover_k() {
+    let (w, h) = (640u32, 480u32);
+    let b = board();
+    let lens = Lens {
+        fx: 610.0,
+        fy: 606.0,
+        cx: 322.4,
+        cy: 237.9,
+        distortion: [-0.21, 0.09, 0.0008, -0.0011, -0.01],
+    };
+    // 0.22-0.26 m away: squares of 45-70 px, several times the corner
+    // filters' small-image scale.
+    let views = [
+        pose([0.0, 0.0, 0.05], 0.24, [0.0, 0.0]),
+        pose([0.5, 0.0, 0.0], 0.24, [0.01, 0.005]),
+        pose([0.0, 0.5, 0.1], 0.24, [-0.01, 0.0]),
+        pose([-0.4, 0.3, -0.1], 0.26, [0.02, -0.01]),
+        pose([0.3, -0.45, 0.2], 0.26, [-0.02, 0.01]),
+        pose([-0.3, -0.35, 1.5], 0.3, [0.0, 0.005]),
+        pose([0.25, 0.25, 0.0], 0.25, [-0.02, -0.015]),
+        pose([-0.25, 0.25, 0.1], 0.25, [-0.02, 0.015]),
+        pose([0.25, -0.25, -0.1], 0.25, [0.02, -0.015]),
+        pose([-0.25, -0.25, 0.0], 0.25, [0.02, 0.015]),
+    ];
+    let mut detected = Vec::new();
+    let mut min_square: f64 = f64::INFINITY;
+    for (v, p) in views.iter().enumerate() {
+        let truth_px = true_corners(&b, &lens, p);
+        assert!(
+            fully_visible_in(&truth_px, 12.0, w, h),
+            "test view {v} must show the whole board"
+        );
+        let t: Vec<[f64; 2]> = truth_px.iter().flatten().copied().collect();
+        let d = |a: usize, b: usize| (t[a][0] - t[b][0]).hypot(t[a][1] - t[b][1]);
+        // Tilt shortens one axis only: the longer side is the square's size.
+        min_square = min_square.min(d(0, 1).max(d(0, b.cols)));
+        let img = render(
+            &b,
+            &lens,
+            w,
+            h,
+            p,
+            &RenderStyle {
+                noise_sigma: 1.0,
+                seed: 100 + v as u64,
+                ..RenderStyle::default()
+            },
+        );
+        let found = find_corners(&img, &b, &DetectOptions::default())
+            .unwrap_or_else(|e| panic!("640×480 view {v}: board not found: {e}"));
+        let err = worst_corner_px(&found, &truth_px);
+        eprintln!("640×480 view {v}: worst corner error {err:.3} px");
+        assert!(err < 0.2, "640×480 view {v}: worst corner {err} px off");
+        detected.push(found);
+    }
+    assert!(
+        min_square > 45.0,
+        "squares of {min_square} px are not large"
+    );
+    let cal = calibrate_intrinsics(&b, &detected).expect("calibrates");
+    eprintln!(
+        "640×480: fx {:.3} fy {:.3} cx {:.3} cy {:.3} d {:?} rms {:.4} px",
+        cal.lens.fx, cal.lens.fy, cal.lens.cx, cal.lens.cy, cal.lens.distortion, cal.rms_px
+    );
+    for (got, want, name) in [
+        (cal.lens.fx, lens.fx, "fx"),
+        (cal.lens.fy, lens.fy, "fy"),
+        (cal.lens.cx, lens.cx, "cx"),
+        (cal.lens.cy, lens.cy, "cy"),
+    ] {
+        assert!(
+            (got - want).abs() < 0.005 * want,
+            "640×480 {name} = {got}, truth {want} (more than 0.5 % off)"
+        );
+    }
+    assert!(cal.rms_px < 0.25, "rms {}", cal.rms_px);
 }
