@@ -306,7 +306,7 @@ impl ConfigFile {
                 let rig = Rig::load(&file).map_err(|source| ConfigError::Rig {
                     path: ctx.path.to_path_buf(),
                     rig_file: Some(file.clone()),
-                    source,
+                    source: Box::new(source),
                 })?;
                 Ok((rig, RigSource::File(file)))
             }
@@ -323,7 +323,7 @@ impl ConfigFile {
                 let rig_error = |source| ConfigError::Rig {
                     path: ctx.path.to_path_buf(),
                     rig_file: None,
-                    source,
+                    source: Box::new(source),
                 };
                 let text = toml::to_string(&table).map_err(|e| {
                     ctx.err("lidar", format!("cannot re-encode the inline rig: {e}"))

@@ -181,7 +181,7 @@ pub enum ConfigError {
         /// The file.
         path: PathBuf,
         /// The parser's message.
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
     /// A key has a value out of range or inconsistent with another key.
     #[error("{path}: `{field}`: {reason}")]
@@ -200,8 +200,9 @@ pub enum ConfigError {
         path: PathBuf,
         /// The rig file, when the rig is not inline.
         rig_file: Option<PathBuf>,
-        /// What was wrong with the rig.
-        source: RigError,
+        /// What was wrong with the rig (boxed: rig errors are large and
+        /// rare, config results are passed around a lot).
+        source: Box<RigError>,
     },
 }
 
@@ -221,7 +222,7 @@ impl DaemonConfig {
     pub fn from_toml_str(text: &str, path: &Path) -> Result<DaemonConfig, ConfigError> {
         let raw: file::ConfigFile = toml::from_str(text).map_err(|source| ConfigError::Toml {
             path: path.to_path_buf(),
-            source,
+            source: Box::new(source),
         })?;
         raw.into_config(path)
     }
