@@ -41,7 +41,10 @@ install -D -m 0644 "$repo/docs/systemd.md" /usr/share/doc/hydraview/systemd.md
 unit=/etc/systemd/system/hydraview.service
 sed "s|/usr/local/bin/hydraview|$prefix/bin/hydraview|" "$here/hydraview.service" > "$unit"
 chmod 0644 "$unit"
-systemctl daemon-reload
+# Not booted with systemd (a container, an image being built): nothing to reload.
+if [ -d /run/systemd/system ]; then
+    systemctl daemon-reload
+fi
 
 # A wrong config fails here, not at boot.
 runuser -u hydraview -- "$prefix/bin/hydraview" run --config /etc/hydraview/hydraview.toml --check
