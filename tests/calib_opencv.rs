@@ -1,7 +1,7 @@
 //! Intrinsic calibration against `cv2.calibrateCamera` on the reference
 //! observations in `../shared/data/projection/opencv_reference.json`.
 
-use hydraview::calib::{calibrate_intrinsics, BoardSpec};
+use hydraview::calib::{calibrate_intrinsics, calibrate_intrinsics_with, lm, BoardSpec};
 
 const REFERENCE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -111,10 +111,13 @@ fn at_least_as_close_to_the_truth_as_opencv() {
         cal.rms_px
     );
     let ours_k = [cal.lens.fx, cal.lens.fy, cal.lens.cx, cal.lens.cy];
-    // Both solvers minimise the same cost and land on the same minimum (ours
-    // with the lower cost, asserted below); along the flat k2–k3 valley
-    // where they stop differs by a few 1e-4 px, which is a tie: 0.1 % of
-    // OpenCV's own error, or 1e-4 px, whichever is larger.
+    // Ours is the least-squares minimum itself: run on with no stopping
+    // rule but the iteration cap, LM moves nothing (asserted below). OpenCV
+    // stops (its default criteria: 30 iterations) 3.8e-7 px RMS above that
+    // minimum, a few 1e-5 along the flat k2–k3 valley, which by chance puts
+    // its distortion map 3.5e-4 px (0.01 %) nearer the truth. Beating that
+    // would mean fitting the data worse, so differences under 0.1 % of
+    // OpenCV's own error (or 1e-4 px) count as a tie.
     let tie = |theirs: f64| (theirs * 1e-3).max(1e-4);
     assert!(
         cal.rms_px <= cv_rms,
@@ -145,6 +148,27 @@ fn at_least_as_close_to_the_truth_as_opencv() {
         cal.rms_px <= cv_rms * 1.05,
         "RMS {} vs OpenCV {cv_rms}",
         cal.rms_px
+    );
+    let run_on = calibrate_intrinsics_with(
+        &board,
+        &views,
+        &lm::Options {
+            max_iterations: 4 * cal.iterations,
+            cost_tolerance: 0.0,
+            step_tolerance: 0.0,
+        },
+    )
+    .expect("calibrates");
+    let moved = run_on
+        .lens
+        .params()
+        .iter()
+        .zip(cal.lens.params())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f64, f64::max);
+    assert!(
+        moved < 1e-9 && run_on.rms_px >= cal.rms_px - 1e-12,
+        "not converged: running on moved the lens by {moved}"
     );
     assert_eq!(cal.view_rms_px.len(), views.len());
     assert!(cal.view_rms_px.iter().all(|r| *r > 0.0 && *r < 0.5));

@@ -80,10 +80,21 @@ impl Problem for BoardProblem<'_> {
 }
 
 /// Calibrates from views of `board`; `views[v][i]` is the pixel of
-/// `board.object_points()[i]` in view `v`.
+/// `board.object_points()[i]` in view `v`. Runs Levenberg–Marquardt to
+/// convergence ([`lm::Options::default`]).
 pub fn calibrate_intrinsics(
     board: &BoardSpec,
     views: &[Vec<[f64; 2]>],
+) -> Result<IntrinsicCalibration, CalibError> {
+    calibrate_intrinsics_with(board, views, &lm::Options::default())
+}
+
+/// [`calibrate_intrinsics`] with the optimiser's stopping rules given, e.g.
+/// an iteration cap like OpenCV's default of 30.
+pub fn calibrate_intrinsics_with(
+    board: &BoardSpec,
+    views: &[Vec<[f64; 2]>],
+    options: &lm::Options,
 ) -> Result<IntrinsicCalibration, CalibError> {
     let object = board.object_points();
     if views.len() < 3 {
@@ -132,7 +143,7 @@ pub fn calibrate_intrinsics(
         object: &object,
         views,
     };
-    let report = lm::minimize(&problem, &start, &lm::Options::default())?;
+    let report = lm::minimize(&problem, &start, options)?;
     let p = &report.params;
     let lens = Lens::from_params(p);
     if !(lens.fx > 0.0 && lens.fy > 0.0) {

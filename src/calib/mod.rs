@@ -24,7 +24,7 @@ pub mod zhang;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-pub use intrinsic::{calibrate_intrinsics, IntrinsicCalibration};
+pub use intrinsic::{calibrate_intrinsics, calibrate_intrinsics_with, IntrinsicCalibration};
 
 /// A checkerboard: its inner-corner grid and square size.
 #[derive(Clone, Copy, Debug, PartialEq)]
