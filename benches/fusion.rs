@@ -2,13 +2,13 @@
 //! (JPEG decode excluded: the RGB layer is left as it is), with both
 //! depth-clearing strategies and with the colored cloud, for a real capture
 //! and for a synthetic worst case; and the synchronizer's per-scan work for
-//! six cameras. Issue 4's target: `capture/six_views_tracked_clear` ≤ 1 ms
-//! median.
+//! six cameras. Issue 4's target (≤ 1 ms median) is
+//! `capture/six_views_indexed_tracked_clear`.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use hydraview::fusion::{
-    fuse_camera_with, AzimuthFilter, CloudOut, ColoredPoint, DepthClear, FuseOptions, FusedLayout,
-    LayerKind,
+    fuse_camera_indexed, fuse_camera_with, AzimuthFilter, CloudOut, ColoredPoint, DepthClear,
+    FuseOptions, FusedLayout, LayerKind, SectorIndex,
 };
 use hydraview::projection::CameraModel;
 use hydraview::rig::Rig;
@@ -101,7 +101,8 @@ fn rig() -> Rig {
 /// - `HYDRAVIEW_BENCH_ITERS=n`: run each case `n` times, untimed, and skip
 ///   criterion: for `valgrind --tool=callgrind`, whose instruction count
 ///   per scan is `(Ir(n) − Ir(0)) / n`.
-/// - `HYDRAVIEW_BENCH_ONLY=text`: only the cases whose name contains it.
+/// - `HYDRAVIEW_BENCH_ONLY=a,b`: only the cases of these exact names (a
+///   trailing `*` matches a prefix).
 struct Knobs {
     min_median: bool,
     iters: Option<usize>,
@@ -122,7 +123,12 @@ impl Knobs {
     }
 
     fn wants(&self, name: &str) -> bool {
-        self.only.as_deref().is_none_or(|o| name.contains(o))
+        self.only.as_deref().is_none_or(|only| {
+            only.split(',').any(|o| match o.strip_suffix('*') {
+                Some(prefix) => name.starts_with(prefix),
+                None => name == o,
+            })
+        })
     }
 
     /// Runs one case the ways asked for; `false` when criterion should skip
@@ -244,6 +250,49 @@ fn bench_fusion(c: &mut Criterion) {
                 .new_pixels;
             }
             n
+        });
+        // The pipeline's way: one sector index per scan (built inside the
+        // timed run), shared by the six cameras.
+        let mut index = SectorIndex::new();
+        case("six_views_indexed_tracked_clear", &mut || {
+            index.rebuild(black_box(&pts));
+            let mut views = r.layout.split_mut(buf.as_bytes_mut()).expect("views");
+            let mut n = 0;
+            for (i, v) in views.iter_mut().enumerate() {
+                let opts = FuseOptions {
+                    clear: DepthClear::Tracked(&mut written[i]),
+                    cloud: None,
+                };
+                n += fuse_camera_indexed(
+                    &r.models[i],
+                    &r.rois[i],
+                    &pts,
+                    &index,
+                    frame_time,
+                    v,
+                    opts,
+                )
+                .expect("fuse")
+                .new_pixels;
+            }
+            n
+        });
+        case("six_views_indexed_tracked_clear_with_cloud", &mut || {
+            cloud.clear();
+            index.rebuild(black_box(&pts));
+            let mut views = r.layout.split_mut(buf.as_bytes_mut()).expect("views");
+            for (i, v) in views.iter_mut().enumerate() {
+                let opts = FuseOptions {
+                    clear: DepthClear::Tracked(&mut written[i]),
+                    cloud: Some(CloudOut {
+                        camera: i as u8,
+                        points: &mut cloud,
+                    }),
+                };
+                fuse_camera_indexed(&r.models[i], &r.rois[i], &pts, &index, frame_time, v, opts)
+                    .expect("fuse");
+            }
+            cloud.len()
         });
         case("six_views_tracked_clear_with_cloud", &mut || {
             cloud.clear();

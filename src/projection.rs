@@ -38,6 +38,26 @@ impl Projected {
     }
 }
 
+/// Points handled together by [`CameraModel::project_lanes`]: two SSE
+/// registers of f32 on baseline x86-64, so the compiler turns the loop
+/// into vector code without `target-cpu` flags.
+pub const LANES: usize = 8;
+
+/// [`LANES`] projections side by side (structure of arrays). Lanes with
+/// `inside[i] == false` hold meaningless numbers.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ProjectedLanes {
+    /// Distorted pixel columns.
+    pub u: [f32; LANES],
+    /// Distorted pixel rows.
+    pub v: [f32; LANES],
+    /// `Z_C`, metres.
+    pub depth: [f32; LANES],
+    /// Whether [`CameraModel::project`] would have returned `Some` for the
+    /// lane's point.
+    pub inside: [bool; LANES],
+}
+
 /// Everything needed to project into one camera, precomputed.
 #[derive(Clone, Debug)]
 pub struct CameraModel {
@@ -156,6 +176,52 @@ impl CameraModel {
             Some(Projected { u, v, depth: z })
         } else {
             None
+        }
+    }
+
+    /// [`project`](Self::project) of [`LANES`] points at once, given as
+    /// coordinate arrays; bit for bit the same numbers and the same
+    /// accept/reject decision per lane (same operations in the same order,
+    /// evaluated for every lane and masked instead of branched on).
+    ///
+    /// For runs of points that are mostly in front of the camera (a
+    /// camera's sector of a scan): there the branch-free lanes win over the
+    /// early exits of the scalar version.
+    #[inline]
+    pub fn project_lanes(
+        &self,
+        x: &[f32; LANES],
+        y: &[f32; LANES],
+        z: &[f32; LANES],
+        out: &mut ProjectedLanes,
+    ) {
+        let r = &self.r;
+        let [k1, k2, p1, p2, k3] = self.dist;
+        for i in 0..LANES {
+            let (px, py, pz) = (x[i], y[i], z[i]);
+            let zc = r[6] * px + r[7] * py + r[8] * pz + self.t[2];
+            let xc = r[0] * px + r[1] * py + r[2] * pz + self.t[0];
+            let yc = r[3] * px + r[4] * py + r[5] * pz + self.t[1];
+            let inv = 1.0 / zc;
+            let (xn, yn) = (xc * inv, yc * inv);
+            let r2 = xn * xn + yn * yn;
+            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+            let xy2 = 2.0 * xn * yn;
+            let xd = xn * radial + p1 * xy2 + p2 * (r2 + 2.0 * xn * xn);
+            let yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + p2 * xy2;
+            let u = self.k[0] * xd + self.k[2];
+            let v = self.k[1] * yd + self.k[3];
+            out.u[i] = u;
+            out.v[i] = v;
+            out.depth[i] = zc;
+            // `&` not `&&`: no branches, so the loop vectorizes. `!(a <= b)`
+            // keeps the scalar version's treatment of NaN.
+            out.inside[i] = !(zc <= 0.0)
+                & !(r2 > self.r2_limit)
+                & (u >= -0.5)
+                & (u < self.u_max)
+                & (v >= -0.5)
+                & (v < self.v_max);
         }
     }
 
@@ -425,6 +491,48 @@ mod tests {
             .collect();
         assert!(!want.is_empty() && want.len() < pts.len());
         assert_eq!(out, want);
+    }
+
+    #[test]
+    fn lanes_equal_point_by_point() {
+        let m = CameraModel::new(&camera([-0.3, 0.1, 0.002, -0.001, 0.02]));
+        // Ahead, behind, at the side, on the optical centre plane and NaN,
+        // so every reject reason and the accepted case all occur.
+        let mut pts: Vec<[f32; 3]> = (0..797)
+            .map(|i| {
+                let a = i as f32 * 0.0079;
+                let r = 0.5 + (i % 13) as f32 * 2.3;
+                [r * a.cos(), r * a.sin(), (i % 16) as f32 * 0.3 - 2.4]
+            })
+            .collect();
+        pts.extend([[0.0, 0.0, 0.0], [f32::NAN, 1.0, 0.0], [1e-30, 0.0, 0.0]]);
+        let (mut inside, mut outside) = (0, 0);
+        for chunk in pts.chunks(LANES) {
+            let mut x = [0.0f32; LANES];
+            let mut y = [0.0f32; LANES];
+            let mut z = [-1.0f32; LANES];
+            for (i, p) in chunk.iter().enumerate() {
+                (x[i], y[i], z[i]) = (p[0], p[1], p[2]);
+            }
+            let mut out = ProjectedLanes::default();
+            m.project_lanes(&x, &y, &z, &mut out);
+            for (i, p) in chunk.iter().enumerate() {
+                match m.project(*p) {
+                    Some(q) => {
+                        inside += 1;
+                        assert!(out.inside[i], "{p:?}");
+                        let got = (out.u[i].to_bits(), out.v[i].to_bits());
+                        assert_eq!(got, (q.u.to_bits(), q.v.to_bits()), "{p:?}");
+                        assert_eq!(out.depth[i].to_bits(), q.depth.to_bits());
+                    }
+                    None => {
+                        outside += 1;
+                        assert!(!out.inside[i], "{p:?}");
+                    }
+                }
+            }
+        }
+        assert!(inside > 50 && outside > 50, "{inside} in, {outside} out");
     }
 
     #[test]

@@ -5,13 +5,17 @@
 //! daemon): [`FusedLayout`] says where each camera's layers live,
 //! [`FusedLayout::split_mut`] cuts the buffer into typed views, the JPEG
 //! decoder fills the RGB layer, and [`fuse_camera`] fills depth, intensity,
-//! ring and time offset with a z-buffer. Nothing here allocates per scan
-//! except the optional cloud vector's growth.
+//! ring and time offset with a z-buffer. A [`SectorIndex`] built once per
+//! scan lets [`fuse_camera_indexed`] skip the points outside each camera's
+//! sector. Nothing here allocates per scan except the growth of the
+//! caller's vectors (cloud, tracked pixels, index).
 
 #![warn(missing_docs)]
 
+pub mod azimuth;
 pub mod cloud;
 pub mod layout;
+pub mod sectors;
 pub mod zbuffer;
 
 pub use cloud::ColoredPoint;
@@ -19,7 +23,8 @@ pub use layout::{
     CameraLayers, CameraLayersMut, CameraLayout, ElementType, FusedBuffer, FusedLayout, LayerDesc,
     LayerKind, LayoutError, LAYER_ALIGN,
 };
+pub use sectors::{SectorIndex, SECTOR_BLOCK};
 pub use zbuffer::{
-    fuse_camera, fuse_camera_with, time_offset_us, AzimuthFilter, CloudOut, DepthClear, FuseError,
-    FuseOptions, FuseStats,
+    fuse_camera, fuse_camera_indexed, fuse_camera_with, time_offset_us, AzimuthFilter, CloudOut,
+    DepthClear, FuseError, FuseOptions, FuseStats,
 };

@@ -3,50 +3,12 @@
 
 use velodyne::{MonoNs, Point};
 
+pub use super::azimuth::AzimuthFilter;
 use super::cloud::ColoredPoint;
 use super::layout::{CameraLayersMut, LayerKind};
-use crate::projection::CameraModel;
+use super::sectors::SectorIndex;
+use crate::projection::{CameraModel, ProjectedLanes, LANES};
 use crate::roi::Roi;
-
-/// Formula 8 without a per-point `atan2`: a point is in the ROI when the
-/// angle between its horizontal direction and the ROI centre is at most
-/// half the ROI width, i.e. `ĉ·(x, y) ≥ cos(half)·|(x, y)|`. Same answer as
-/// [`Roi::contains`] of `atan2(y, x)` except within float rounding of the
-/// two edges.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AzimuthFilter {
-    cx: f32,
-    cy: f32,
-    cos_half: f32,
-}
-
-impl AzimuthFilter {
-    /// The filter of an ROI.
-    pub fn new(roi: &Roi) -> AzimuthFilter {
-        let c = roi.center_deg().to_radians();
-        let half = (roi.width_deg() / 2.0).to_radians();
-        AzimuthFilter {
-            cx: c.cos() as f32,
-            cy: c.sin() as f32,
-            cos_half: half.cos() as f32,
-        }
-    }
-
-    /// Whether the LiDAR-frame point `(x, y, ·)` lies in the ROI's azimuths.
-    #[inline]
-    pub fn contains(&self, x: f32, y: f32) -> bool {
-        // dot ≥ cos·r, squared to avoid the square root: with cos ≥ 0 both
-        // sides must be non-negative; with cos < 0 (ROI wider than 180°)
-        // any dot ≥ 0 passes and a negative dot must stay above cos·r.
-        let dot = self.cx * x + self.cy * y;
-        let rr = self.cos_half * self.cos_half * (x * x + y * y);
-        if self.cos_half >= 0.0 {
-            dot >= 0.0 && dot * dot >= rr
-        } else {
-            dot >= 0.0 || dot * dot <= rr
-        }
-    }
-}
 
 /// How the depth layer is brought back to "no point" before fusing.
 ///
@@ -130,6 +92,14 @@ pub enum FuseError {
         /// Layers height.
         layers_h: u32,
     },
+    /// The sector index was built from another number of points.
+    #[error("sector index describes {index} points but {points} were given")]
+    StaleIndex {
+        /// Points of the index.
+        index: usize,
+        /// Points given.
+        points: usize,
+    },
     /// A layer slice of the wrong length.
     #[error("layer `{}` has {got} elements, expected {expected}", kind.name())]
     LayerLength {
@@ -172,12 +142,54 @@ pub fn fuse_camera_with(
     layers: &mut CameraLayersMut<'_>,
     options: FuseOptions<'_>,
 ) -> Result<FuseStats, FuseError> {
+    fuse(model, roi, points, None, frame_time_ns, layers, options)
+}
+
+/// [`fuse_camera_with`] looking only at the blocks of points that `index`
+/// (built from these `points`) says may lie in the ROI: the same result,
+/// for about the ROI's share of the work when the points are in firing
+/// order. Build the index once per scan and share it between the cameras.
+pub fn fuse_camera_indexed(
+    model: &CameraModel,
+    roi: &Roi,
+    points: &[Point],
+    index: &SectorIndex,
+    frame_time_ns: MonoNs,
+    layers: &mut CameraLayersMut<'_>,
+    options: FuseOptions<'_>,
+) -> Result<FuseStats, FuseError> {
+    if index.len() != points.len() {
+        return Err(FuseError::StaleIndex {
+            index: index.len(),
+            points: points.len(),
+        });
+    }
+    fuse(
+        model,
+        roi,
+        points,
+        Some(index),
+        frame_time_ns,
+        layers,
+        options,
+    )
+}
+
+fn fuse(
+    model: &CameraModel,
+    roi: &Roi,
+    points: &[Point],
+    index: Option<&SectorIndex>,
+    frame_time_ns: MonoNs,
+    layers: &mut CameraLayersMut<'_>,
+    options: FuseOptions<'_>,
+) -> Result<FuseStats, FuseError> {
     check_layers(model, layers)?;
     let FuseOptions { clear, cloud } = options;
     let width = layers.width as usize;
     let depth = layers.depth.as_deref_mut().ok_or(FuseError::NoDepthLayer)?;
     let rgb = layers.rgb.as_deref();
-    let mut cloud = match cloud {
+    let cloud = match cloud {
         Some(c) if rgb.is_none() => return Err(FuseError::NoRgbLayer { camera: c.camera }),
         c => c,
     };
@@ -185,7 +197,7 @@ pub fn fuse_camera_with(
         input: points.len(),
         ..FuseStats::default()
     };
-    let mut track = match clear {
+    let track = match clear {
         DepthClear::Fill => {
             depth.fill(0.0);
             stats.cleared = depth.len();
@@ -203,39 +215,96 @@ pub fn fuse_camera_with(
         }
         DepthClear::AlreadyClear => None,
     };
-    let mut intensity = layers.intensity.as_deref_mut();
-    let mut ring = layers.ring.as_deref_mut();
-    let mut time = layers.time_offset_us.as_deref_mut();
-
+    let mut zb = ZBuffer {
+        width,
+        depth,
+        intensity: layers.intensity.as_deref_mut(),
+        ring: layers.ring.as_deref_mut(),
+        time: layers.time_offset_us.as_deref_mut(),
+        rgb,
+        track,
+        cloud,
+        frame_time_ns,
+        stats,
+    };
     let filter = AzimuthFilter::new(roi);
-    for p in points {
-        if !filter.contains(p.x, p.y) {
-            continue;
+    match index {
+        None => zb.run(model, &filter, points),
+        Some(index) => {
+            for range in index.ranges(roi) {
+                zb.run(model, &filter, &points[range]);
+            }
         }
-        stats.in_roi += 1;
-        let Some(q) = model.project([p.x, p.y, p.z]) else {
-            continue;
-        };
-        stats.in_image += 1;
+    }
+    Ok(zb.stats)
+}
+
+/// One camera's layers during a fuse, and what it has counted.
+struct ZBuffer<'l, 'o> {
+    width: usize,
+    depth: &'l mut [f32],
+    intensity: Option<&'l mut [u8]>,
+    ring: Option<&'l mut [u8]>,
+    time: Option<&'l mut [i32]>,
+    rgb: Option<&'l [u8]>,
+    track: Option<&'o mut Vec<u32>>,
+    cloud: Option<CloudOut<'o>>,
+    frame_time_ns: MonoNs,
+    stats: FuseStats,
+}
+
+impl ZBuffer<'_, '_> {
+    /// ROI filter and projection [`LANES`] points at a time (vector code),
+    /// then the z-buffer point by point for the lanes that landed.
+    fn run(&mut self, model: &CameraModel, filter: &AzimuthFilter, points: &[Point]) {
+        let mut q = ProjectedLanes::default();
+        for chunk in points.chunks(LANES) {
+            // NaN padding fails the filter, so a short chunk needs no
+            // special case.
+            let (mut x, mut y, mut z) = ([f32::NAN; LANES], [f32::NAN; LANES], [0.0; LANES]);
+            for (i, p) in chunk.iter().enumerate() {
+                (x[i], y[i], z[i]) = (p.x, p.y, p.z);
+            }
+            let in_roi = filter.contains_lanes(&x, &y);
+            let n = in_roi.iter().filter(|&&k| k).count();
+            if n == 0 {
+                continue;
+            }
+            self.stats.in_roi += n;
+            model.project_lanes(&x, &y, &z, &mut q);
+            for (i, p) in chunk.iter().enumerate() {
+                if in_roi[i] && q.inside[i] {
+                    self.put(p, q.u[i], q.v[i], q.depth[i]);
+                }
+            }
+        }
+    }
+
+    /// One point that projected to `(u, v)` at depth `z` (inside the
+    /// image, `z > 0`).
+    #[inline]
+    fn put(&mut self, p: &Point, u: f32, v: f32, z: f32) {
+        self.stats.in_image += 1;
         // Same pixel as `Projected::pixel` (u, v ≥ −0.5, so adding 0.5 and
         // truncating is rounding) without the `roundf` library call, which
-        // baseline x86-64 has no instruction for.
-        let (col, row) = ((q.u + 0.5) as usize, (q.v + 0.5) as usize);
-        let idx = row * width + col;
-        if col >= width || idx >= depth.len() {
+        // baseline x86-64 has no instruction for; through i32 because the
+        // saturating f32 → usize conversion costs a dozen instructions.
+        let (col, row) = ((u + 0.5) as i32 as usize, (v + 0.5) as i32 as usize);
+        let idx = row.wrapping_mul(self.width).wrapping_add(col);
+        if col >= self.width || idx >= self.depth.len() {
             // Unreachable while the model honours its bounds contract; a
             // skipped point is better than a panic in the daemon.
-            continue;
+            return;
         }
-        if let (Some(c), Some(rgb)) = (cloud.as_mut(), rgb) {
+        if let (Some(c), Some(rgb)) = (self.cloud.as_mut(), self.rgb) {
             let px = &rgb[idx * 3..idx * 3 + 3];
             c.points.push(ColoredPoint {
                 x: p.x,
                 y: p.y,
                 z: p.z,
-                u: q.u,
-                v: q.v,
-                depth: q.depth,
+                u,
+                v,
+                depth: z,
                 intensity: p.intensity,
                 r: px[0],
                 g: px[1],
@@ -245,31 +314,30 @@ pub fn fuse_camera_with(
                 reserved: [0; 2],
             });
         }
-        let old = depth[idx];
-        if old != 0.0 && q.depth >= old {
-            stats.occluded += 1;
-            continue;
+        let old = self.depth[idx];
+        if old != 0.0 && z >= old {
+            self.stats.occluded += 1;
+            return;
         }
         if old == 0.0 {
-            stats.new_pixels += 1;
-            if let Some(list) = track.as_mut() {
+            self.stats.new_pixels += 1;
+            if let Some(list) = self.track.as_mut() {
                 list.push(idx as u32);
             }
         } else {
-            stats.replaced += 1;
+            self.stats.replaced += 1;
         }
-        depth[idx] = q.depth;
-        if let Some(l) = intensity.as_deref_mut() {
+        self.depth[idx] = z;
+        if let Some(l) = self.intensity.as_deref_mut() {
             l[idx] = p.intensity;
         }
-        if let Some(l) = ring.as_deref_mut() {
+        if let Some(l) = self.ring.as_deref_mut() {
             l[idx] = p.ring;
         }
-        if let Some(l) = time.as_deref_mut() {
-            l[idx] = time_offset_us(p.time_ns, frame_time_ns);
+        if let Some(l) = self.time.as_deref_mut() {
+            l[idx] = time_offset_us(p.time_ns, self.frame_time_ns);
         }
     }
-    Ok(stats)
 }
 
 /// `point − frame` in whole microseconds, saturated to i32.
