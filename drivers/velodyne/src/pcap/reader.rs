@@ -266,14 +266,15 @@ impl<R: Read> PcapStream<R> {
             self.buf.copy_within(self.start..self.end, 0);
             self.end -= self.start;
             self.start = 0;
-            if self.buf.len() < n {
-                self.buf.resize(n.max(READ_CHUNK), 0);
-            }
         }
         while self.end - self.start < n && !self.eof {
             if self.end == self.buf.len() {
-                // Only reached when `n` exceeds the buffer, handled above.
-                break;
+                // Grow by doubling as bytes actually arrive, not to the
+                // length a record header claims: a corrupt or truncated
+                // header asking for 16 MB must not cost 16 MB (found by
+                // fuzzing: every tiny bad capture zeroed 16 MB).
+                let grown = (self.buf.len() * 2).max(READ_CHUNK).min(n.max(READ_CHUNK));
+                self.buf.resize(grown, 0);
             }
             match self.source.read(&mut self.buf[self.end..]) {
                 Ok(0) => self.eof = true,
@@ -355,5 +356,58 @@ fn truncated(offset: u64, what: &'static str, needed: usize, available: usize) -
         what,
         needed,
         available,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A classic little-endian Ethernet pcap header, then one record header
+    /// claiming `incl_len` bytes, then `have` bytes of its data.
+    fn claimed_record(incl_len: u32, have: usize) -> Vec<u8> {
+        let mut b = Vec::new();
+        b.extend_from_slice(&0xA1B2_C3D4u32.to_le_bytes());
+        b.extend_from_slice(&2u16.to_le_bytes());
+        b.extend_from_slice(&4u16.to_le_bytes());
+        b.extend_from_slice(&[0; 8]);
+        b.extend_from_slice(&MAX_RECORD_LEN.to_le_bytes()); // snap length
+        b.extend_from_slice(&1u32.to_le_bytes()); // Ethernet
+        b.extend_from_slice(&[0; 8]); // ts
+        b.extend_from_slice(&incl_len.to_le_bytes());
+        b.extend_from_slice(&incl_len.to_le_bytes());
+        b.extend(std::iter::repeat_n(0xAB, have));
+        b
+    }
+
+    #[test]
+    fn a_header_claiming_a_huge_record_costs_only_the_bytes_present() {
+        let capture = claimed_record(MAX_RECORD_LEN, 10);
+        let mut stream = PcapStream::new(capture.as_slice()).unwrap();
+        match stream.next_datagram() {
+            Some(Err(PcapError::Truncated { .. })) => {}
+            other => panic!("expected a truncated record, got {other:?}"),
+        }
+        assert!(
+            stream.buf.len() <= READ_CHUNK,
+            "buffer grew to {} bytes for a 50-byte capture",
+            stream.buf.len()
+        );
+        // The slice reader reports the same.
+        let mut reader = PcapReader::new(&capture).unwrap();
+        assert!(matches!(
+            reader.next(),
+            Some(Err(PcapError::Truncated { .. }))
+        ));
+    }
+
+    #[test]
+    fn records_larger_than_one_chunk_still_stream_whole() {
+        // 200 kB of data in one record needs several doublings; the record
+        // is not UDP, so it is counted and skipped, and the stream ends cleanly.
+        let capture = claimed_record(200_000, 200_000);
+        let mut stream = PcapStream::new(capture.as_slice()).unwrap();
+        assert!(stream.next_datagram().is_none());
+        assert_eq!(stream.stats().frames, 1);
     }
 }
