@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# CI: every fuzz target for about a minute (FUZZ_SECONDS), so a parser
-# regression that crashes on known-bad shapes fails the build. With 10
-# targets at 60 s plus one instrumented build this stays under ~14 min on a
-# 2-core runner. Installs cargo-fuzz when missing; fails on any crash.
+# CI: every fuzz target for about a minute (FUZZ_SECONDS, default 50), so a parser
+# regression that crashes on known-bad shapes fails the build. With 11
+# targets at 50 s that is ~9 min of fuzzing plus one instrumented build
+# (~13 min cold on 2 cores; cache fuzz/target). Installs cargo-fuzz when
+# missing; fails on any crash (run.sh exits non-zero).
 set -euo pipefail
 cd "$(dirname "$0")"
-seconds=${FUZZ_SECONDS:-60}
+seconds=${FUZZ_SECONDS:-50}
 
 if ! cargo fuzz --version >/dev/null 2>&1; then
     cargo install cargo-fuzz --locked
@@ -13,5 +14,5 @@ fi
 
 ./check_unsafe.sh
 export RUSTC_BOOTSTRAP=1
-cargo fuzz build -O
+
 ./run.sh all "$seconds"

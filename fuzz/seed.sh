@@ -106,6 +106,11 @@ for toml in sorted(glob.glob(os.path.join(root, "config/**/*.toml"), recursive=T
     if b"[[cameras]]" in text or b"[lidar]" in text:
         put("rig_toml", text)
 
+for toml in sorted(glob.glob(os.path.join(root, "config/*.toml"))):
+    text = open(toml, "rb").read()
+    if b"[[cameras]]" not in text:
+        put("daemon_config", text)
+
 put("rig_camera_info", b"""image_width: 640
 image_height: 480
 camera_name: front
