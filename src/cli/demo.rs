@@ -137,12 +137,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut frames: Vec<PublishedFrame> = Vec::new();
     let started = Instant::now();
     for ev in rx.iter() {
-        match ev {
-            PipelineEvent::Published(f) => {
-                frames.push(f);
-                progress(frames.len(), expected_scans, &frames, started);
-            }
-            _ => {}
+        if let PipelineEvent::Published(f) = ev {
+            frames.push(f);
+            progress(frames.len(), expected_scans, &frames, started);
         }
     }
     eprintln!();
