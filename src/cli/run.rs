@@ -99,7 +99,10 @@ fn rate(p: Pace) -> ReplayRate {
 /// The pipeline's settings from the daemon's.
 pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> PipelineConfig {
     let lidar = match &c.lidar {
-        LidarInput::Udp { bind, .. } => LidarSource::Udp { bind: *bind },
+        LidarInput::Udp { bind, sensor, .. } => LidarSource::Udp {
+            bind: *bind,
+            sensor: *sensor,
+        },
         LidarInput::Pcap { path, pace } => LidarSource::Pcap {
             path: path.clone(),
             rate: rate(*pace),
@@ -137,17 +140,9 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
 /// operator does not believe they apply.
 fn warn_unapplied(c: &DaemonConfig) {
     if let LidarInput::Udp {
-        sensor,
-        recv_buffer_bytes,
-        ..
+        recv_buffer_bytes, ..
     } = &c.lidar
     {
-        if let Some(s) = sensor {
-            tracing::warn!(
-                "lidar_input.sensor = {s}: this pipeline does not filter by source address yet; \
-                 packets from any sender are used (the unit's IPAddressAllow= still filters)"
-            );
-        }
         if *recv_buffer_bytes != DEFAULT_RECV_BUFFER_BYTES {
             tracing::warn!(
                 "lidar_input.recv_buffer_bytes = {recv_buffer_bytes}: not passed to the pipeline yet"

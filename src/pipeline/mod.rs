@@ -25,6 +25,7 @@
 
 #![warn(missing_docs)]
 
+mod accounting;
 mod channels;
 mod fuse_stage;
 mod record;
@@ -34,12 +35,13 @@ pub mod stats;
 mod sync_stage;
 
 use std::future::Future;
-use std::net::SocketAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+pub use accounting::{LidarCounters, ScanLedger};
 pub use channels::Overflow;
 pub use record::RecordError;
 pub use sources::ReplayClock;
@@ -55,6 +57,9 @@ pub enum LidarSource {
     Udp {
         /// Local address to receive on.
         bind: SocketAddr,
+        /// Accept packets only from this address (others are counted in
+        /// [`LidarCounters::foreign`] and dropped); None accepts any.
+        sensor: Option<IpAddr>,
     },
     /// A capture replayed over loopback UDP into the pipeline's own
     /// receiver, so the real receive path (recvmmsg, kernel timestamps,
@@ -225,6 +230,8 @@ pub struct PublishedFrame {
 pub struct Summary {
     /// Final counters.
     pub counters: Counters,
+    /// The LiDAR receiver's, stream's and assembler's fault counters.
+    pub lidar: LidarCounters,
     /// Per stage, its latency.
     pub stages: Vec<(Stage, LatencySummary)>,
     /// Frames per camera.

@@ -47,6 +47,7 @@ pub(super) struct Running {
     shared_memory_bytes: u64,
     started_ns: u64,
     replay_clock: Option<ReplayClock>,
+    lidar_counters: super::accounting::LidarSlot,
 }
 
 /// Sets everything up and starts it.
@@ -102,14 +103,15 @@ pub(super) async fn start(
             .map_or(0, PointsPublisher::shared_memory_bytes);
 
     // LiDAR: the receiver, and for a replay the capture and its clock.
-    let (bind, capture) = match &config.lidar {
-        LidarSource::Udp { bind } => (*bind, None),
+    let (bind, sensor, capture) = match &config.lidar {
+        LidarSource::Udp { bind, sensor } => (*bind, *sensor, None),
         LidarSource::Pcap { path, .. } => (
             SocketAddr::V4(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0)),
+            None,
             Some(sources::read_capture(path)?),
         ),
     };
-    let receiver = sources::bind_receiver(bind)?;
+    let receiver = sources::bind_receiver(bind, sensor)?;
     let replay_start = started_ns + REPLAY_LEAD.as_nanos() as u64;
     let clock = capture.as_ref().map(|c| ReplayClock {
         origin_ns: c.span.first_ns,
@@ -225,6 +227,7 @@ pub(super) async fn start(
 
     // LiDAR thread (and the replay sender) last, so nothing is missed.
     let last_packet_ns = Arc::new(AtomicU64::new(0));
+    let lidar_counters = super::accounting::LidarSlot::default();
     let stream =
         LidarStream::new(sources::stream_config(rig)?).map_err(|e| PipelineError::Config {
             field: "rig.lidar",
@@ -257,6 +260,7 @@ pub(super) async fn start(
         replay_done,
         last_packet_ns: last_packet_ns.clone(),
         record: record_tx,
+        counters: lidar_counters.clone(),
     };
     threads.push(("hv-lidar", sources::spawn("hv-lidar", move || lidar.run())?));
 
@@ -272,6 +276,7 @@ pub(super) async fn start(
         shared_memory_bytes,
         started_ns,
         replay_clock: clock,
+        lidar_counters,
     })
 }
 
@@ -440,6 +445,7 @@ impl Running {
         }
         Ok(Summary {
             counters: self.stats.counters(),
+            lidar: super::accounting::load(&self.lidar_counters),
             stages: Stage::ALL
                 .iter()
                 .map(|s| (*s, self.stats.histogram(*s).summary()))

@@ -8,7 +8,7 @@
 //! started at the mapped time of its first frame so the recording's own
 //! real-time pacing lines up with the LiDAR.
 
-use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -166,10 +166,15 @@ pub(super) fn spawn<F: FnOnce() + Send + 'static>(
         })
 }
 
-/// Binds the LiDAR receiver.
-pub(super) fn bind_receiver(bind: SocketAddr) -> Result<Receiver, PipelineError> {
+/// Binds the LiDAR receiver; with `sensor`, packets from any other
+/// address are dropped (and counted) before they are parsed.
+pub(super) fn bind_receiver(
+    bind: SocketAddr,
+    sensor: Option<IpAddr>,
+) -> Result<Receiver, PipelineError> {
     Receiver::builder()
         .bind(bind)
+        .source_filter(sensor)
         .read_timeout(Some(Duration::from_millis(50)))
         .build()
         .map_err(|e| PipelineError::Lidar {
@@ -190,6 +195,8 @@ pub(super) struct LidarThread {
     /// Monotonic ns of the last packet, for the streaming check.
     pub last_packet_ns: Arc<AtomicU64>,
     pub record: Option<DropSender<RecordItem>>,
+    /// Where the receiver's and stream's counters are copied to.
+    pub counters: super::accounting::LidarSlot,
 }
 
 impl LidarThread {
@@ -247,9 +254,16 @@ impl LidarThread {
                 }
             }
             self.forward_scans();
+            self.publish_counters();
         }
         self.stream.flush();
         self.forward_scans();
+        self.publish_counters();
+    }
+
+    fn publish_counters(&mut self) {
+        let c = super::accounting::LidarCounters::collect(&self.receiver, &mut self.stream);
+        super::accounting::store(&self.counters, c);
     }
 
     fn forward_scans(&mut self) {

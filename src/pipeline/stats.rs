@@ -215,6 +215,9 @@ pub struct Counters {
     pub incomplete_scans: u64,
     /// Scans dropped because the synchronizer's queue was full.
     pub scans_dropped: u64,
+    /// Complete scans the synchronizer never decided (superseded by a
+    /// newer scan, or rejected by it).
+    pub scans_unsynced: u64,
     /// Camera frames seen by the synchronizer.
     pub frames: u64,
     /// Frame stamps dropped because the synchronizer's queue was full.
@@ -266,6 +269,7 @@ atomic_counters!(
     scans,
     incomplete_scans,
     scans_dropped,
+    scans_unsynced,
     frames,
     frames_dropped,
     frames_rejected,

@@ -87,6 +87,7 @@ impl SyncStage {
         }
         let targets = self.targets(&scan);
         if let Err(e) = self.sync.begin_scan(scan.seq, &targets) {
+            self.stats.bump(Counter::scans_unsynced);
             tracing::warn!("sync: {e}");
             return;
         }
@@ -111,6 +112,7 @@ impl SyncStage {
                 .is_some_and(|s| s.seq != result.scan_seq)
             {
                 self.pending.pop_front();
+                self.stats.bump(Counter::scans_unsynced);
             }
             let Some(scan) = self.pending.pop_front() else {
                 continue;

@@ -1,0 +1,174 @@
+//! Where every LiDAR packet and scan went: the receiver's, the stream's
+//! and the scan assembler's own counters, copied out of the LiDAR thread so
+//! the pipeline's owner can check that no fault went uncounted.
+//!
+//! The LiDAR thread owns the receiver and the stream (no locks on the hot
+//! path); after each batch it copies their counters into a shared
+//! [`LidarCounters`] slot, which the summary and the soak test read.
+
+use std::sync::{Arc, Mutex};
+
+use velodyne::stream::LidarStream;
+use velodyne::udp::Receiver;
+
+use super::stats::Counters;
+
+/// The LiDAR path's fault counters, from socket to scan.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LidarCounters {
+    /// Datagrams the socket delivered (before the source filter).
+    pub received: u64,
+    /// Datagrams dropped because they came from another address than the
+    /// configured sensor.
+    pub foreign: u64,
+    /// Datagrams the kernel dropped (socket buffer full).
+    pub kernel_drops: u64,
+    /// Datagrams longer than the receive buffer (cut).
+    pub truncated: u64,
+    /// Packets the stream was given.
+    pub stream_packets: u64,
+    /// Packets decoded into points.
+    pub decoded: u64,
+    /// Packets that failed to decode (any reason).
+    pub malformed: u64,
+    /// Of those, the wrong length.
+    pub wrong_length: u64,
+    /// Of those, an unknown or unexpected product id.
+    pub unknown_product: u64,
+    /// Packets whose device time the clock mapper rejected.
+    pub bad_timestamp: u64,
+    /// Packets missing from the device-time sequence.
+    pub lost_packets: u64,
+    /// Packets seen twice.
+    pub duplicates: u64,
+    /// Packets that arrived out of order but in time to be used.
+    pub reordered: u64,
+    /// Packets too late for their scan.
+    pub late: u64,
+    /// Scan restarts because the device time jumped (reboot, rollover
+    /// glitch, time going backwards).
+    pub assembler_resets: u64,
+    /// Clock mapper resets (device clock stepped).
+    pub clock_resets: u64,
+    /// Scans the assembler emitted.
+    pub scans: u64,
+    /// Of those, incomplete.
+    pub incomplete_scans: u64,
+}
+
+impl LidarCounters {
+    /// The counters of `receiver` and `stream` now.
+    pub fn collect(receiver: &Receiver, stream: &mut LidarStream) -> LidarCounters {
+        let r = receiver.stats();
+        let s = *stream.stats();
+        let clock_resets = u64::from(stream.clock().resets());
+        let a = *stream.assembler().stats();
+        LidarCounters {
+            received: r.received,
+            foreign: r.foreign,
+            kernel_drops: r.kernel_drops,
+            truncated: r.truncated,
+            stream_packets: s.packets,
+            decoded: s.decoded,
+            malformed: s.malformed,
+            wrong_length: s.wrong_length,
+            unknown_product: s.unknown_product,
+            bad_timestamp: s.bad_timestamp,
+            lost_packets: a.lost_packets,
+            duplicates: a.duplicates,
+            reordered: a.reordered,
+            late: a.late,
+            assembler_resets: a.resets,
+            clock_resets,
+            scans: a.scans,
+            incomplete_scans: a.incomplete_scans,
+        }
+    }
+}
+
+/// The slot the LiDAR thread writes and the summary reads.
+pub(super) type LidarSlot = Arc<Mutex<LidarCounters>>;
+
+/// Stores `c` in `slot`; a poisoned slot only held plain numbers.
+pub(super) fn store(slot: &LidarSlot, c: LidarCounters) {
+    match slot.lock() {
+        Ok(mut g) => *g = c,
+        Err(p) => *p.into_inner() = c,
+    }
+}
+
+/// Reads `slot`.
+pub(super) fn load(slot: &LidarSlot) -> LidarCounters {
+    match slot.lock() {
+        Ok(g) => *g,
+        Err(p) => *p.into_inner(),
+    }
+}
+
+/// How the scans the LiDAR thread handed on ended, from the pipeline's
+/// counters: each one is published, flagged (incomplete, or not decided
+/// by the synchronizer) or dropped by a full queue or a failed publish.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ScanLedger {
+    /// Scans handed on by the LiDAR thread.
+    pub assembled: u64,
+    /// Published.
+    pub published: u64,
+    /// Incomplete, or superseded in the synchronizer before a decision.
+    pub flagged: u64,
+    /// Dropped by a full queue, or whose publish failed.
+    pub dropped: u64,
+}
+
+impl ScanLedger {
+    /// The ledger of a finished run's counters.
+    pub fn of(c: &Counters) -> ScanLedger {
+        ScanLedger {
+            assembled: c.scans,
+            published: c.published,
+            flagged: c.incomplete_scans + c.scans_unsynced,
+            dropped: c.scans_dropped + c.jobs_dropped + c.publish_errors,
+        }
+    }
+
+    /// Scans not accounted for (0 when none was silently lost; negative
+    /// would mean one was counted twice).
+    pub fn unaccounted(&self) -> i128 {
+        i128::from(self.assembled)
+            - i128::from(self.published)
+            - i128::from(self.flagged)
+            - i128::from(self.dropped)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ledger_balances_only_when_every_scan_is_counted() {
+        let c = Counters {
+            scans: 10,
+            published: 6,
+            incomplete_scans: 1,
+            scans_unsynced: 1,
+            scans_dropped: 1,
+            jobs_dropped: 1,
+            ..Counters::default()
+        };
+        assert_eq!(ScanLedger::of(&c).unaccounted(), 0);
+        let lost = Counters { published: 5, ..c };
+        assert_eq!(ScanLedger::of(&lost).unaccounted(), 1);
+    }
+
+    #[test]
+    fn slot_round_trips() {
+        let slot: LidarSlot = Arc::default();
+        let c = LidarCounters {
+            foreign: 3,
+            ..LidarCounters::default()
+        };
+        store(&slot, c);
+        assert_eq!(load(&slot), c);
+    }
+}
