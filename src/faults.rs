@@ -167,7 +167,10 @@ pub fn apply(packets: &mut Vec<TimedPacket>, fault: Fault, rng: &mut FaultRng) -
             n
         }
         Fault::HourRollover => {
-            let Some(mid) = packets.get(packets.len() / 2).and_then(|p| toh_us(&p.payload)) else {
+            let Some(mid) = packets
+                .get(packets.len() / 2)
+                .and_then(|p| toh_us(&p.payload))
+            else {
                 return 0;
             };
             let delta = i64::from(HOUR_US) - i64::from(mid);

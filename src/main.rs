@@ -36,6 +36,10 @@ enum Command {
     Demo(cli::demo::Args),
     /// The vehicle daemon: run the pipeline from a config file under systemd.
     Run(cli::run::Args),
+    /// Measure latency (scan end → subscriber), CPU, memory on a looped replay.
+    Bench(cli::bench::Args),
+    /// Loop the fixture through the pipeline with random faults; report counters and RSS.
+    Soak(cli::soak::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -59,6 +63,8 @@ fn main() -> std::process::ExitCode {
         Command::View(args) => cli::view::run(args),
         Command::Demo(args) => cli::demo::run(args),
         Command::Run(args) => cli::run::run(args),
+        Command::Bench(args) => cli::bench::run(args),
+        Command::Soak(args) => cli::soak::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

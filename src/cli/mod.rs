@@ -1,5 +1,8 @@
 //! One module per subcommand; each has `Args` (clap) and `run`.
 
+pub mod bench;
+pub mod bench_loop;
+pub mod bench_stats;
 pub mod calib;
 pub mod calib_check;
 pub mod calib_extrinsics;
@@ -16,4 +19,5 @@ pub mod rig;
 pub mod run;
 pub mod run_supervisor;
 pub mod sim;
+pub mod soak;
 pub mod view;
