@@ -12,7 +12,12 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(rec) = Recording::from_index(dir, data) {
         for f in &rec.frames {
             // The index may only name files inside its own directory.
-            assert_eq!(f.path.parent(), Some(dir), "frame path {} escapes", f.path.display());
+            assert_eq!(
+                f.path.parent(),
+                Some(dir),
+                "frame path {} escapes",
+                f.path.display()
+            );
             assert_eq!((f.meta.width, f.meta.height), (rec.width, rec.height));
         }
     }

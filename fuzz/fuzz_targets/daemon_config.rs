@@ -12,6 +12,9 @@ fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/hydraview.toml"));
+    let path = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../config/hydraview.toml"
+    ));
     let _ = DaemonConfig::from_toml_str(text, path);
 });

@@ -37,7 +37,11 @@ fuzz_target!(|data: &[u8]| {
         return;
     };
     // 1..=64 bytes per read, or everything at once.
-    let chunk = if selector == 0 { usize::MAX } else { usize::from(selector % 64) + 1 };
+    let chunk = if selector == 0 {
+        usize::MAX
+    } else {
+        usize::from(selector % 64) + 1
+    };
 
     let whole: Result<(Outcome, _), String> = PcapReader::new(capture)
         .map_err(|e| e.to_string())
@@ -47,7 +51,10 @@ fuzz_target!(|data: &[u8]| {
             for item in reader.by_ref() {
                 match item {
                     Ok(d) => {
-                        assert!(d.offset < capture.len() as u64, "datagram offset past the input");
+                        assert!(
+                            d.offset < capture.len() as u64,
+                            "datagram offset past the input"
+                        );
                         found.push(d.to_owned());
                     }
                     Err(e) => {
@@ -59,37 +66,54 @@ fuzz_target!(|data: &[u8]| {
             // A finished reader stays finished.
             assert!(reader.next().is_none(), "reader yielded past its end");
             let stats = *reader.stats();
-            assert_eq!(stats.udp, found.len() as u64, "udp counter vs datagrams yielded");
+            assert_eq!(
+                stats.udp,
+                found.len() as u64,
+                "udp counter vs datagrams yielded"
+            );
             ((found, end), stats)
         });
 
-    let streamed: Result<(Outcome, _), String> = PcapStream::new(Trickle { rest: capture, chunk })
-        .map_err(|e| e.to_string())
-        .map(|mut stream| {
-            let mut found = Vec::new();
-            let mut end = None;
-            while let Some(item) = stream.next_datagram() {
-                match item {
-                    Ok(d) => found.push(d.to_owned()),
-                    Err(e) => {
-                        end = Some(e.to_string());
-                        break;
-                    }
+    let streamed: Result<(Outcome, _), String> = PcapStream::new(Trickle {
+        rest: capture,
+        chunk,
+    })
+    .map_err(|e| e.to_string())
+    .map(|mut stream| {
+        let mut found = Vec::new();
+        let mut end = None;
+        while let Some(item) = stream.next_datagram() {
+            match item {
+                Ok(d) => found.push(d.to_owned()),
+                Err(e) => {
+                    end = Some(e.to_string());
+                    break;
                 }
             }
-            assert!(stream.next_datagram().is_none(), "stream yielded past its end");
-            ((found, end), *stream.stats())
-        });
+        }
+        assert!(
+            stream.next_datagram().is_none(),
+            "stream yielded past its end"
+        );
+        ((found, end), *stream.stats())
+    });
 
     match (&whole, &streamed) {
         (Ok(((a, a_end), a_stats)), Ok(((b, b_end), b_stats))) => {
             assert_eq!(a.len(), b.len(), "datagram count: slice vs stream");
             assert_eq!(a, b, "datagrams: slice vs stream");
             assert_eq!(a_stats, b_stats, "counters: slice vs stream");
-            assert_eq!(a_end.is_some(), b_end.is_some(), "ending: slice {a_end:?}, stream {b_end:?}");
+            assert_eq!(
+                a_end.is_some(),
+                b_end.is_some(),
+                "ending: slice {a_end:?}, stream {b_end:?}"
+            );
         }
         (Err(_), Err(_)) => {}
-        _ => panic!("header accepted by one reader only: slice {:?}, stream {:?}",
-            whole.as_ref().err(), streamed.as_ref().err()),
+        _ => panic!(
+            "header accepted by one reader only: slice {:?}, stream {:?}",
+            whole.as_ref().err(),
+            streamed.as_ref().err()
+        ),
     }
 });

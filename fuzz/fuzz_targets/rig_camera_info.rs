@@ -15,5 +15,8 @@ fuzz_target!(|data: &[u8]| {
     let written = to_camera_info_yaml(&intrinsics);
     let again = from_camera_info_yaml(&written)
         .unwrap_or_else(|e| panic!("written camera_info does not read back: {e}\n{written}"));
-    assert_eq!(again, intrinsics, "changed through to_camera_info_yaml:\n{written}");
+    assert_eq!(
+        again, intrinsics,
+        "changed through to_camera_info_yaml:\n{written}"
+    );
 });

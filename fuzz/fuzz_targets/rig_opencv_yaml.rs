@@ -16,5 +16,8 @@ fuzz_target!(|data: &[u8]| {
     let written = to_opencv_yaml(&intrinsics);
     let again = from_opencv_yaml(&written)
         .unwrap_or_else(|e| panic!("written OpenCV YAML does not read back: {e}\n{written}"));
-    assert_eq!(again, intrinsics, "changed through to_opencv_yaml:\n{written}");
+    assert_eq!(
+        again, intrinsics,
+        "changed through to_opencv_yaml:\n{written}"
+    );
 });

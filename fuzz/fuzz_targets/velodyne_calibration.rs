@@ -40,10 +40,16 @@ fuzz_target!(|data: &[u8]| {
         let mut out = Vec::new();
         decoder
             .decode(vlp16_packet(), 0, &mut out)
-            .unwrap_or_else(|e| panic!("a valid 16-laser calibration failed on a VLP-16 packet: {e}"));
+            .unwrap_or_else(|e| {
+                panic!("a valid 16-laser calibration failed on a VLP-16 packet: {e}")
+            });
         assert!(out.len() <= 384);
         for p in &out {
-            assert!(p.azimuth_deg >= 0.0 && p.azimuth_deg < 360.0, "azimuth {}", p.azimuth_deg);
+            assert!(
+                p.azimuth_deg >= 0.0 && p.azimuth_deg < 360.0,
+                "azimuth {}",
+                p.azimuth_deg
+            );
         }
     }
 });

@@ -52,12 +52,24 @@ fuzz_target!(|data: &[u8]| {
     let before = out.clone();
     match decoder.decode(&packet, stamp_ns, &mut out) {
         Ok(info) => {
-            assert_eq!(peeked.as_ref().ok(), Some(&info), "peek and decode disagree");
+            assert_eq!(
+                peeked.as_ref().ok(),
+                Some(&info),
+                "peek and decode disagree"
+            );
             assert_eq!(&out[..3], &before[..]);
             let points = &out[3..];
-            assert!(points.len() <= 12 * 32, "{} points from one packet", points.len());
+            assert!(
+                points.len() <= 12 * 32,
+                "{} points from one packet",
+                points.len()
+            );
             for p in points {
-                assert!(p.azimuth_deg >= 0.0 && p.azimuth_deg < 360.0, "azimuth {}", p.azimuth_deg);
+                assert!(
+                    p.azimuth_deg >= 0.0 && p.azimuth_deg < 360.0,
+                    "azimuth {}",
+                    p.azimuth_deg
+                );
                 assert!(p.time_ns >= stamp_ns, "point before its packet");
                 assert!(p.distance.is_finite());
             }

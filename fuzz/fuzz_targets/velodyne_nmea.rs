@@ -25,7 +25,10 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(Nmea::Rmc(rmc)) = parse_sentence(&text) {
         if let Some(t) = rmc.time {
             let s = t.seconds_past_hour();
-            assert!((0.0..3601.0).contains(&s), "{s} s past the hour from {text:?}");
+            assert!(
+                (0.0..3601.0).contains(&s),
+                "{s} s past the hour from {text:?}"
+            );
         }
         if let Some(d) = rmc.date {
             let _ = d.days_since_unix_epoch();
