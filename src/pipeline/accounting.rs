@@ -16,7 +16,7 @@ use super::stats::Counters;
 /// The LiDAR path's fault counters, from socket to scan.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct LidarCounters {
-    /// Datagrams the socket delivered (before the source filter).
+    /// Datagrams accepted (from the sensor, when a source filter is set).
     pub received: u64,
     /// Datagrams dropped because they came from another address than the
     /// configured sensor.
