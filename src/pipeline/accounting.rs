@@ -86,6 +86,10 @@ impl LidarCounters {
     }
 }
 
+/// Where a camera task leaves its health counters for the summary (set
+/// once the task is built, inside its tokio task).
+pub(super) type HealthSlot = Arc<std::sync::OnceLock<Arc<camera::CameraHealth>>>;
+
 /// The slot the LiDAR thread writes and the summary reads.
 pub(super) type LidarSlot = Arc<Mutex<LidarCounters>>;
 

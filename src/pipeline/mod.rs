@@ -232,6 +232,10 @@ pub struct Summary {
     pub counters: Counters,
     /// The LiDAR receiver's, stream's and assembler's fault counters.
     pub lidar: LidarCounters,
+    /// Per camera (clockwise), its capture task's health at the end:
+    /// frames, rejected frames (error flag, corrupt), reconnects. None for
+    /// a camera whose task never started.
+    pub camera_health: Vec<Option<camera::capture::HealthSnapshot>>,
     /// Per stage, its latency.
     pub stages: Vec<(Stage, LatencySummary)>,
     /// Frames per camera.

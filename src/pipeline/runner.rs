@@ -48,6 +48,7 @@ pub(super) struct Running {
     started_ns: u64,
     replay_clock: Option<ReplayClock>,
     lidar_counters: super::accounting::LidarSlot,
+    camera_health: Vec<super::accounting::HealthSlot>,
 }
 
 /// Sets everything up and starts it.
@@ -213,10 +214,13 @@ pub(super) async fn start(
     // Cameras.
     let (camera_stop, camera_stop_rx) = tokio::sync::watch::channel(false);
     let mut camera_tasks = Vec::new();
+    let camera_health: Vec<super::accounting::HealthSlot> =
+        inputs.iter().map(|_| Default::default()).collect();
     for (c, input) in inputs.into_iter().enumerate() {
         camera_tasks.extend(spawn_camera(
             c,
             input,
+            camera_health[c].clone(),
             frame_tx.clone(),
             record_tx.clone(),
             stats.clone(),
@@ -277,6 +281,7 @@ pub(super) async fn start(
         started_ns,
         replay_clock: clock,
         lidar_counters,
+        camera_health,
     })
 }
 
@@ -284,6 +289,7 @@ pub(super) async fn start(
 fn spawn_camera(
     camera: usize,
     input: CameraInput,
+    health: super::accounting::HealthSlot,
     frames: DropSender<FrameMsg>,
     record: Option<DropSender<RecordItem>>,
     stats: Arc<PipelineStats>,
@@ -313,14 +319,14 @@ fn spawn_camera(
         }
         let result = match opener {
             CameraOpener::V4l2(o) => {
-                CameraTask::new(o, settings, task_ring)
-                    .run(stopped(task_stop))
-                    .await
+                let task = CameraTask::new(o, settings, task_ring);
+                let _ = health.set(task.health());
+                task.run(stopped(task_stop)).await
             }
             CameraOpener::Replay(o) => {
-                CameraTask::new(o, settings, task_ring)
-                    .run(stopped(task_stop))
-                    .await
+                let task = CameraTask::new(o, settings, task_ring);
+                let _ = health.set(task.health());
+                task.run(stopped(task_stop)).await
             }
         };
         if let Err(e) = result {
@@ -446,6 +452,11 @@ impl Running {
         Ok(Summary {
             counters: self.stats.counters(),
             lidar: super::accounting::load(&self.lidar_counters),
+            camera_health: self
+                .camera_health
+                .iter()
+                .map(|h| h.get().map(|h| h.snapshot()))
+                .collect(),
             stages: Stage::ALL
                 .iter()
                 .map(|s| (*s, self.stats.histogram(*s).summary()))
