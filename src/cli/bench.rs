@@ -1,0 +1,457 @@
+//! `hydraview bench`: the daemon's measurable figures on a replayed
+//! recording, in real time (the rates the targets are stated at: 10 Hz
+//! LiDAR, six 30 fps MJPEG cameras).
+//!
+//! - latency scan end → receipt by a subscriber in another process
+//!   (`hydraview view`, spawned from this binary), six JPEG decodes and
+//!   the fusion included, p50/p99 over at least `--scans` scans;
+//! - CPU of this process as % of one core (getrusage) over the steady
+//!   window between the `--warmup`-th published frame and the last, with
+//!   the replay sources' own threads broken out (they stand in for the
+//!   sensors);
+//! - resident memory (VmHWM, VmRSS) and the publishers' shared memory.
+//!
+//! The 3 s fixture is looped (see `bench_loop`) into a temp directory until
+//! it holds enough scans; `--sim WxH` first generates a recording at that
+//! image size with the simulator, for the 640×480 case.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use hydraview::pipeline::{
+    self, CameraSource, LidarSource, PipelineConfig, PipelineEvent, ReplayRate,
+};
+use hydraview::rig::Rig;
+
+use super::bench_loop::write_looped;
+use super::bench_stats::{percentile, CpuSample, ThreadTimes};
+
+/// Arguments of `hydraview bench`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The recording to loop (default: the repository's `fixtures/demo`).
+    #[arg(long)]
+    pub fixture: Option<PathBuf>,
+    /// Scans to measure (after the warm-up).
+    #[arg(long, default_value_t = 300)]
+    pub scans: usize,
+    /// Published frames ignored at the start (start-up, threshold learning).
+    #[arg(long, default_value_t = 20)]
+    pub warmup: usize,
+    /// Generate a recording at this image size (`640x480`) with the
+    /// simulator instead of using the fixture.
+    #[arg(long, value_parser = parse_size)]
+    pub sim: Option<(u32, u32)>,
+    /// Seconds of recording to generate with `--sim` (it is looped).
+    #[arg(long, default_value_t = 2.0)]
+    pub sim_seconds: f64,
+    /// Append the results (markdown) to this file.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Working directory for the looped recording (default: a temp dir,
+    /// removed afterwards).
+    #[arg(long)]
+    pub work: Option<PathBuf>,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("{s:?}: expected WxH, e.g. 640x480"))?;
+    let p = |v: &str| v.trim().parse::<u32>().map_err(|e| format!("{s:?}: {e}"));
+    Ok((p(w)?, p(h)?))
+}
+
+/// What one bench run measured.
+#[derive(Debug)]
+struct Figures {
+    label: String,
+    scans_measured: usize,
+    subscriber_p50_ms: f64,
+    subscriber_p99_ms: f64,
+    subscriber_max_ms: f64,
+    publish_p50_ms: f64,
+    publish_p99_ms: f64,
+    cpu_pct: f64,
+    cpu_sources_pct: f64,
+    window_s: f64,
+    vm_hwm_mb: f64,
+    vm_rss_mb: f64,
+    shm_mb: f64,
+    published: u64,
+    received: usize,
+    scans_dropped: u64,
+    jobs_dropped: u64,
+}
+
+/// Runs the bench.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let work = args.work.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("hydraview-bench-{}", std::process::id()))
+    });
+    let cleanup = args.work.is_none();
+    let result = bench(&args, &work);
+    if cleanup {
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    let figures = result?;
+    let table = table(&figures);
+    println!("{table}");
+    if let Some(path) = &args.report {
+        let cmd: Vec<String> = std::env::args().collect();
+        let uptime = Command::new("uptime")
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+            .unwrap_or_else(|e| format!("(uptime: {e})"));
+        let text = format!(
+            "\n## {}\n\nCommand: `{}` ({:.0} s)\n\n`uptime` before the summary: {uptime}\n\n{table}\n",
+            figures.label,
+            cmd.join(" "),
+            started.elapsed().as_secs_f64()
+        );
+        use std::io::Write as _;
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        f.write_all(text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn fixture_dir(arg: Option<&Path>) -> anyhow::Result<PathBuf> {
+    if let Some(p) = arg {
+        return Ok(p.to_path_buf());
+    }
+    [
+        PathBuf::from("fixtures/demo"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/demo"),
+    ]
+    .into_iter()
+    .find(|p| p.join("rig.toml").is_file())
+    .context("fixture recording fixtures/demo not found (run from the repository root or pass --fixture)")
+}
+
+/// Generates `seconds` of recording at `width`×`height` into `out`.
+fn generate(out: &Path, (width, height): (u32, u32), seconds: f64) -> anyhow::Result<()> {
+    use hydraview::sim::{generate, scale_images, scene::Scene, SimOptions};
+    let mut rig =
+        Rig::from_toml_str(include_str!("../../config/rig.toml")).context("built-in rig")?;
+    let base = rig
+        .cameras
+        .first()
+        .map(|c| c.width)
+        .context("built-in rig has no camera")?;
+    scale_images(&mut rig, f64::from(width) / f64::from(base))?;
+    if rig
+        .cameras
+        .iter()
+        .any(|c| (c.width, c.height) != (width, height))
+    {
+        anyhow::bail!(
+            "--sim {width}x{height}: the built-in rig scales to {}x{}",
+            rig.cameras[0].width,
+            rig.cameras[0].height
+        );
+    }
+    let opts = SimOptions {
+        seed: 1,
+        duration_s: seconds,
+        ..SimOptions::default()
+    };
+    let t = Instant::now();
+    generate(&Scene::default_hall(), &rig, &opts, out)
+        .with_context(|| format!("simulating into {}", out.display()))?;
+    eprintln!(
+        "bench: generated {seconds} s at {width}x{height} in {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
+    let source = match args.sim {
+        Some(size) => {
+            let dir = work.join("sim");
+            generate(&dir, size, args.sim_seconds)?;
+            dir
+        }
+        None => fixture_dir(args.fixture.as_deref())?,
+    };
+    let rig_path = source.join("rig.toml");
+    let rig = Rig::load(&rig_path).with_context(|| format!("loading {}", rig_path.display()))?;
+    let rev_s = 60.0 / rig.lidar.rpm.max(1.0);
+    let span_s = recording_seconds(&source.join("lidar.pcap"))?;
+    let needed = (args.scans + args.warmup + 5) as f64 * rev_s;
+    let copies = (needed / span_s).ceil().max(1.0) as u32;
+    let looped_dir = work.join("looped");
+    let looped = write_looped(&source, &looped_dir, &rig, copies)?;
+    eprintln!(
+        "bench: {} copies of {} ({} packets, {} frames), {:.0} s of replay",
+        looped.copies,
+        source.display(),
+        looped.packets,
+        looped.frames,
+        f64::from(copies) * looped.period_ns as f64 / 1e9
+    );
+
+    let prefix = format!("hydraview-bench-{}", std::process::id());
+    let mut config = PipelineConfig::new(
+        rig.clone(),
+        LidarSource::Pcap {
+            path: looped_dir.join("lidar.pcap"),
+            rate: ReplayRate::RealTime,
+        },
+        CameraSource::Recording {
+            dir: looped_dir.join("cameras"),
+            rate: ReplayRate::RealTime,
+        },
+    );
+    config.prefix = prefix.clone();
+    config.heartbeat = Duration::from_millis(500);
+    config.lidar_delay_ns = lidar_delay_ns(&source);
+    let mut viewer = spawn_viewer(&prefix)?;
+
+    let (tx, rx) = crossbeam_channel::bounded(1024);
+    let stop = Arc::new(AtomicBool::new(false));
+    let pipeline = std::thread::Builder::new()
+        .name("hv-bench-pipeline".to_owned())
+        .spawn(move || pipeline::run_blocking(config, stop, Some(tx)))
+        .context("starting the pipeline thread")?;
+
+    let mut published = 0usize;
+    let mut window: Option<(CpuSample, ThreadTimes)> = None;
+    let mut last: Option<(CpuSample, ThreadTimes)> = None;
+    let mut publish_ms = Vec::new();
+    let mut first_measured_seq = None;
+    for ev in rx.iter() {
+        if let PipelineEvent::Published(f) = ev {
+            published += 1;
+            if published == args.warmup {
+                window = Some((CpuSample::now()?, ThreadTimes::now()));
+                first_measured_seq = Some(f.scan_seq + 1);
+            }
+            if published > args.warmup {
+                publish_ms.push(f.published_ns.saturating_sub(f.scan_end_ns) as f64 / 1e6);
+                last = Some((CpuSample::now()?, ThreadTimes::now()));
+            }
+        }
+    }
+    let (vm_hwm_mb, vm_rss_mb) = super::bench_stats::memory_mb()?;
+    let summary = match pipeline.join() {
+        Ok(r) => r.context("pipeline")?,
+        Err(_) => anyhow::bail!("the pipeline thread panicked"),
+    };
+    let lines = finish_viewer(&mut viewer)?;
+    let (Some((c0, t0)), Some((c1, t1))) = (window, last) else {
+        anyhow::bail!(
+            "only {published} frames published: fewer than --warmup {}",
+            args.warmup
+        );
+    };
+    let first = first_measured_seq.unwrap_or(0);
+    let mut sub_ms: Vec<f64> = lines
+        .iter()
+        .filter_map(|l| parse_view_line(l))
+        .filter(|(scan, _)| *scan >= first)
+        .map(|(_, ms)| ms)
+        .collect();
+    if sub_ms.len() < args.scans {
+        anyhow::bail!(
+            "the subscriber received {} measured frames, fewer than --scans {} ({} published)",
+            sub_ms.len(),
+            args.scans,
+            published
+        );
+    }
+    let wall = c1.wall_ns.saturating_sub(c0.wall_ns).max(1) as f64;
+    let sources = ["hv-pcap-replay"];
+    let src_cpu = t1
+        .cpu_ns_named(&sources)
+        .saturating_sub(t0.cpu_ns_named(&sources));
+    let label = match args.sim {
+        Some((w, h)) => format!(
+            "{w}x{h}, {} cameras, generated {} s looped",
+            rig.cameras.len(),
+            args.sim_seconds
+        ),
+        None => {
+            let c = &rig.cameras[0];
+            format!(
+                "{}x{}, {} cameras, fixture looped",
+                c.width,
+                c.height,
+                rig.cameras.len()
+            )
+        }
+    };
+    let mut publish_sorted = publish_ms.clone();
+    Ok(Figures {
+        label,
+        scans_measured: sub_ms.len(),
+        subscriber_p50_ms: percentile(&mut sub_ms, 50.0),
+        subscriber_p99_ms: percentile(&mut sub_ms, 99.0),
+        subscriber_max_ms: percentile(&mut sub_ms, 100.0),
+        publish_p50_ms: percentile(&mut publish_sorted, 50.0),
+        publish_p99_ms: percentile(&mut publish_sorted, 99.0),
+        cpu_pct: 100.0 * c1.cpu_ns.saturating_sub(c0.cpu_ns) as f64 / wall,
+        cpu_sources_pct: 100.0 * src_cpu as f64 / wall,
+        window_s: wall / 1e9,
+        vm_hwm_mb,
+        vm_rss_mb,
+        shm_mb: summary.shared_memory_bytes as f64 / 1e6,
+        published: summary.counters.published,
+        received: lines.len(),
+        scans_dropped: summary.counters.scans_dropped,
+        jobs_dropped: summary.counters.jobs_dropped,
+    })
+}
+
+fn recording_seconds(pcap: &Path) -> anyhow::Result<f64> {
+    let d = velodyne::pcap::read_udp_file(pcap)
+        .with_context(|| format!("reading {}", pcap.display()))?;
+    let span = velodyne::replay::CaptureSpan::of(d.iter().map(|d| d.ts_ns))
+        .with_context(|| format!("{}: no timed packets", pcap.display()))?;
+    Ok(((span.last_ns - span.first_ns) as f64 / 1e9).max(0.1))
+}
+
+/// As the demo: the simulator notes the rig's constant LiDAR delay.
+fn lidar_delay_ns(fixture: &Path) -> u64 {
+    let Ok(text) = std::fs::read_to_string(fixture.join("truth/sim.toml")) else {
+        return 0;
+    };
+    let Ok(v) = text.parse::<toml::Table>() else {
+        return 0;
+    };
+    let get = |k: &str| v.get(k).and_then(|x| x.as_integer()).unwrap_or(0).max(0) as u64;
+    get("packet_interval_ns") + get("latency_ns")
+}
+
+fn spawn_viewer(prefix: &str) -> anyhow::Result<Child> {
+    let exe = std::env::current_exe().context("locating the hydraview binary")?;
+    Command::new(exe)
+        .args([
+            "view",
+            "--prefix",
+            prefix,
+            "--wait",
+            "20",
+            "--timeout",
+            "30",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the subscriber process (hydraview view)")
+}
+
+/// Collects the viewer's lines until it has been quiet for a second after
+/// the pipeline ended, then stops it.
+fn finish_viewer(child: &mut Child) -> anyhow::Result<Vec<String>> {
+    let stdout = child.stdout.take().context("viewer stdout")?;
+    let (tx, rx) = crossbeam_channel::unbounded();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut lines = Vec::new();
+    while let Ok(l) = rx.recv_timeout(Duration::from_secs(1)) {
+        lines.push(l);
+    }
+    // The viewer waits for frames that will not come.
+    let _ = child.kill();
+    let _ = child.wait();
+    lines.extend(rx.try_iter());
+    Ok(lines)
+}
+
+/// `(scan, latency_ms)` of a `hydraview view` line.
+fn parse_view_line(line: &str) -> Option<(u64, f64)> {
+    let field = |k: &str| line.split_whitespace().find_map(|w| w.strip_prefix(k));
+    Some((
+        field("scan=")?.parse().ok()?,
+        field("latency_ms=")?.parse().ok()?,
+    ))
+}
+
+fn table(f: &Figures) -> String {
+    let row =
+        |name: &str, value: String, target: &str| format!("| {name} | {value} | {target} |\n");
+    let mut s = format!(
+        "### {}\n\n| figure | measured | target |\n| --- | --- | --- |\n",
+        f.label
+    );
+    s += &row(
+        "scan end → subscriber (other process), p50 / p99 / max",
+        format!(
+            "{:.2} / {:.2} / {:.2} ms over {} scans",
+            f.subscriber_p50_ms, f.subscriber_p99_ms, f.subscriber_max_ms, f.scans_measured
+        ),
+        "p99 ≤ 8 ms (paper: 40 ms per cycle)",
+    );
+    s += &row(
+        "scan end → published (daemon side), p50 / p99",
+        format!("{:.2} / {:.2} ms", f.publish_p50_ms, f.publish_p99_ms),
+        "",
+    );
+    s += &row(
+        "CPU, whole process, % of one core",
+        format!(
+            "{:.1} % over {:.1} s (of which {:.1} % the pcap replay sender)",
+            f.cpu_pct, f.window_s, f.cpu_sources_pct
+        ),
+        "≤ 12 %",
+    );
+    s += &row(
+        "CPU without the pcap replay sender",
+        format!("{:.1} %", f.cpu_pct - f.cpu_sources_pct),
+        "≤ 12 %",
+    );
+    s += &row(
+        "resident memory VmHWM / VmRSS",
+        format!("{:.1} / {:.1} MB", f.vm_hwm_mb, f.vm_rss_mb),
+        "≤ 150 MB",
+    );
+    s += &row(
+        "publishers' shared memory",
+        format!("{:.1} MB", f.shm_mb),
+        "bounded",
+    );
+    s += &row(
+        "published / received / scans dropped / jobs dropped",
+        format!(
+            "{} / {} / {} / {}",
+            f.published, f.received, f.scans_dropped, f.jobs_dropped
+        ),
+        "",
+    );
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_lines_parse() {
+        let l = "seq=12 scan=340 latency_ms=3.210 transport_ms=0.081 cams=F:+1.20,L:-17.00,M";
+        assert_eq!(parse_view_line(l), Some((340, 3.21)));
+        assert_eq!(parse_view_line("seq=1 latency_ms=x"), None);
+        assert_eq!(parse_size("640x480"), Ok((640, 480)));
+        assert!(parse_size("640").is_err());
+    }
+}

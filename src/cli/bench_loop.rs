@@ -1,0 +1,197 @@
+//! Looping a recording for `hydraview bench`: the 3 s fixture holds ~29
+//! scans, the bench wants hundreds. Copy `n` times, each copy shifted by
+//! one period on every clock the pipeline reads (pcap capture time, the
+//! sensor's top-of-hour timestamp in each data packet, the frames' time,
+//! driver and arrival stamps), so the loop replays as one continuous
+//! recording: the LiDAR clock mapping sees no jump, camera sequence
+//! numbers keep increasing.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+use anyhow::Context;
+use camera::{Recording, RecordingWriter};
+use velodyne::packet::{DATA_PACKET_LEN, TIMESTAMP_OFFSET};
+use velodyne::pcap::PcapWriter;
+
+use hydraview::rig::Rig;
+
+/// A revolution at 600 rpm: the period is a whole number of these so the
+/// scan cut falls at the same azimuth in every copy.
+const ROUND_NS: u64 = 100_000_000;
+
+/// Microseconds in an hour: the sensor's timestamp wraps there.
+const HOUR_US: u64 = 3_600_000_000;
+
+/// What [`write_looped`] made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Looped {
+    /// Copies written.
+    pub copies: u32,
+    /// Shift between copies, ns.
+    pub period_ns: u64,
+    /// Data packets written.
+    pub packets: u64,
+    /// Frames written over all cameras.
+    pub frames: u64,
+}
+
+/// The shift between copies: the whole recording's span (LiDAR and all
+/// cameras) plus one round, rounded up to a round.
+pub fn loop_period_ns(first_ns: u64, last_ns: u64) -> u64 {
+    let span = last_ns.saturating_sub(first_ns) + ROUND_NS;
+    span.div_ceil(ROUND_NS) * ROUND_NS
+}
+
+/// Adds `shift_us` to a data packet's top-of-hour timestamp, wrapping at
+/// the hour as the sensor does. `None` when the packet is too short.
+pub fn shift_packet_time(packet: &mut [u8], shift_us: u64) -> Option<()> {
+    let field = packet.get_mut(TIMESTAMP_OFFSET..TIMESTAMP_OFFSET + 4)?;
+    let old = u64::from(u32::from_le_bytes([field[0], field[1], field[2], field[3]]));
+    let new = ((old + shift_us) % HOUR_US) as u32;
+    field.copy_from_slice(&new.to_le_bytes());
+    Some(())
+}
+
+/// Writes `copies` back-to-back copies of the recording in `src`
+/// (`lidar.pcap`, `cameras/<name>/`, `rig.toml`) into `dst`.
+pub fn write_looped(src: &Path, dst: &Path, rig: &Rig, copies: u32) -> anyhow::Result<Looped> {
+    let pcap_in = src.join("lidar.pcap");
+    let datagrams = velodyne::pcap::read_udp_file(&pcap_in)
+        .with_context(|| format!("reading {}", pcap_in.display()))?;
+    let packets: Vec<_> = datagrams
+        .into_iter()
+        .filter(|d| d.payload.len() == DATA_PACKET_LEN)
+        .filter_map(|d| d.ts_ns.map(|t| (t, d)))
+        .collect();
+    let mut recordings = Vec::with_capacity(rig.cameras.len());
+    for cam in &rig.cameras {
+        let dir = src.join("cameras").join(&cam.name);
+        let rec = Recording::open(&dir)
+            .with_context(|| format!("opening camera recording {}", dir.display()))?;
+        recordings.push(rec);
+    }
+    let times = packets.iter().map(|p| p.0).chain(
+        recordings
+            .iter()
+            .flat_map(|r| r.frames.iter().map(|f| f.meta.time_ns)),
+    );
+    let (first, last) = times.fold((u64::MAX, 0), |(a, b), t| (a.min(t), b.max(t)));
+    if packets.is_empty() || first > last {
+        anyhow::bail!("{}: no timed Velodyne data packets", pcap_in.display());
+    }
+    let period_ns = loop_period_ns(first, last);
+
+    std::fs::create_dir_all(dst).with_context(|| format!("creating {}", dst.display()))?;
+    let rig_path = dst.join("rig.toml");
+    std::fs::write(&rig_path, rig.to_toml_string())
+        .with_context(|| format!("writing {}", rig_path.display()))?;
+    let pcap_out = dst.join("lidar.pcap");
+    let file =
+        File::create(&pcap_out).with_context(|| format!("creating {}", pcap_out.display()))?;
+    let mut pcap = PcapWriter::new(BufWriter::new(file))
+        .with_context(|| format!("writing {}", pcap_out.display()))?;
+    let mut out = Looped {
+        copies,
+        period_ns,
+        packets: 0,
+        frames: 0,
+    };
+    let mut payload = Vec::with_capacity(DATA_PACKET_LEN);
+    for copy in 0..u64::from(copies) {
+        let shift = copy * period_ns;
+        for (index, (ts, d)) in packets.iter().enumerate() {
+            payload.clear();
+            payload.extend_from_slice(&d.payload);
+            shift_packet_time(&mut payload, shift / 1000)
+                .with_context(|| format!("{} packet {index}: too short", pcap_in.display()))?;
+            pcap.write_udp(ts + shift, d.src, d.dst, &payload)
+                .with_context(|| format!("writing {}", pcap_out.display()))?;
+            out.packets += 1;
+        }
+    }
+    pcap.flush()
+        .with_context(|| format!("flushing {}", pcap_out.display()))?;
+
+    let mut bytes = Vec::new();
+    for (cam, rec) in rig.cameras.iter().zip(&recordings) {
+        let dir = dst.join("cameras").join(&cam.name);
+        let mut w = RecordingWriter::create(&dir, rec.format, rec.width, rec.height)
+            .with_context(|| format!("creating {}", dir.display()))?;
+        let seq_step = rec.frames.last().map_or(0, |f| f.meta.seq + 1);
+        for copy in 0..u64::from(copies) {
+            let shift = copy * period_ns;
+            for i in 0..rec.frames.len() {
+                let f = rec
+                    .read_frame(i, &mut bytes)
+                    .with_context(|| format!("reading {} frame {i}", rec.dir.display()))?;
+                let mut meta = f.meta;
+                meta.seq += copy * seq_step;
+                meta.time_ns += shift;
+                meta.driver_ts_ns += shift;
+                meta.arrival_ns += shift;
+                w.write(&meta, &bytes)
+                    .with_context(|| format!("writing {}", dir.display()))?;
+                out.frames += 1;
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn period_covers_the_span_in_whole_rounds() {
+        assert_eq!(loop_period_ns(0, 2_950_000_000), 3_100_000_000);
+        assert_eq!(loop_period_ns(5, 5 + 2_900_000_000), 3_000_000_000);
+        assert!(loop_period_ns(10, 10) >= ROUND_NS);
+    }
+
+    #[test]
+    fn packet_time_shifts_and_wraps_at_the_hour() {
+        let mut p = vec![0u8; DATA_PACKET_LEN];
+        let t = (HOUR_US - 10) as u32;
+        p[TIMESTAMP_OFFSET..TIMESTAMP_OFFSET + 4].copy_from_slice(&t.to_le_bytes());
+        shift_packet_time(&mut p, 25).unwrap();
+        let got = u32::from_le_bytes(
+            p[TIMESTAMP_OFFSET..TIMESTAMP_OFFSET + 4]
+                .try_into()
+                .unwrap(),
+        );
+        assert_eq!(got, 15);
+        assert!(shift_packet_time(&mut [0u8; 10], 1).is_none());
+    }
+
+    #[test]
+    fn looped_fixture_is_continuous() {
+        let src = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo"));
+        assert!(
+            src.join("rig.toml").is_file(),
+            "fixture {} missing (regenerate with `hydraview sim`)",
+            src.display()
+        );
+        let rig = Rig::load(src.join("rig.toml")).unwrap();
+        let dst = std::env::temp_dir().join(format!("hv-bench-loop-test-{}", std::process::id()));
+        let looped = write_looped(src, &dst, &rig, 2).unwrap();
+        let orig = Recording::open(src.join("cameras").join(&rig.cameras[0].name)).unwrap();
+        let rec = Recording::open(dst.join("cameras").join(&rig.cameras[0].name)).unwrap();
+        assert_eq!(rec.frames.len(), 2 * orig.frames.len());
+        assert!(rec
+            .frames
+            .windows(2)
+            .all(|w| w[0].meta.seq < w[1].meta.seq && w[0].meta.time_ns < w[1].meta.time_ns));
+        let n = orig.frames.len();
+        assert_eq!(
+            rec.frames[n].meta.time_ns - rec.frames[0].meta.time_ns,
+            looped.period_ns
+        );
+        let d = velodyne::pcap::read_udp_file(dst.join("lidar.pcap")).unwrap();
+        assert_eq!(d.len() as u64, looped.packets);
+        assert!(d.windows(2).all(|w| w[0].ts_ns < w[1].ts_ns));
+        let _ = std::fs::remove_dir_all(&dst);
+    }
+}
