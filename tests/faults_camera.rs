@@ -1,0 +1,335 @@
+//! Camera faults. Through the real pipeline: the fixture with one camera's
+//! recording mutated (a stall, driver-flagged frames, corrupt JPEGs,
+//! frames of the wrong size), checking the fault is counted (capture
+//! health, decode errors, Missing decisions), the other five cameras stay
+//! Fresh and no scan is silently lost. Through the camera seam (the
+//! scripted device, since a recording cannot be unplugged): an unplug and
+//! replug while a second camera keeps streaming.
+
+mod faults_common;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use camera::capture::BackoffConfig;
+use camera::sim::sim_camera;
+use camera::timestamp::flags::{TIMESTAMP_MONOTONIC, TSTAMP_SRC_SOE};
+use camera::{
+    CameraState, CameraTask, CaptureSettings, FrameRing, ModeRequest, PixelFormat, StampConfig,
+};
+use faults_common::*;
+use hydraview::faults::FaultRng;
+use hydraview::pipeline::{CameraSource, LidarSource, PipelineConfig, ReplayRate};
+
+/// The camera whose recording is damaged.
+const TARGET: usize = 1;
+/// Share of published frames the undamaged cameras must have synchronized.
+const FRESH: f64 = 0.3;
+/// V4L2_BUF_FLAG_ERROR.
+const FLAG_ERROR: u32 = 0x40;
+
+/// A copy of the fixture's camera recordings in a fresh directory.
+fn copy_cameras(name: &str) -> PathBuf {
+    let src = fixture().join("cameras");
+    let dst = std::env::temp_dir().join(prefix(name)).join("cameras");
+    let _ = std::fs::remove_dir_all(&dst);
+    for cam in std::fs::read_dir(&src).unwrap() {
+        let cam = cam.unwrap().path();
+        let to = dst.join(cam.file_name().unwrap());
+        std::fs::create_dir_all(&to).unwrap();
+        for f in std::fs::read_dir(&cam).unwrap() {
+            let f = f.unwrap().path();
+            std::fs::copy(&f, to.join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    dst
+}
+
+/// The index of a camera recording: its two header lines and its rows
+/// split into fields.
+struct Index {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl Index {
+    fn read(dir: &Path) -> Index {
+        let text = std::fs::read_to_string(dir.join("frames.csv")).unwrap();
+        let mut lines = text.lines();
+        let header = lines.by_ref().take(2).map(str::to_owned).collect();
+        let rows = lines
+            .map(|l| l.split(',').map(str::to_owned).collect())
+            .collect();
+        Index { header, rows }
+    }
+
+    fn write(&self, dir: &Path) {
+        let mut out = self.header.join("\n");
+        for r in &self.rows {
+            out.push('\n');
+            out.push_str(&r.join(","));
+        }
+        out.push('\n');
+        std::fs::write(dir.join("frames.csv"), out).unwrap();
+    }
+
+    /// Replaces frame `i`'s file with `bytes`.
+    fn replace_frame(&mut self, dir: &Path, i: usize, bytes: &[u8]) {
+        std::fs::write(dir.join(&self.rows[i][8]), bytes).unwrap();
+        self.rows[i][9] = bytes.len().to_string();
+    }
+}
+
+fn target_dir(cameras: &Path) -> PathBuf {
+    cameras.join(&rig().cameras[TARGET].name)
+}
+
+fn run_cameras(name: &str, cameras: PathBuf) -> Outcome {
+    let mut config = PipelineConfig::new(
+        rig(),
+        LidarSource::Pcap {
+            path: fixture().join("lidar.pcap"),
+            rate: ReplayRate::RealTime,
+        },
+        CameraSource::Recording {
+            dir: cameras.clone(),
+            rate: ReplayRate::RealTime,
+        },
+    );
+    config.prefix = prefix(name);
+    let o = run(config);
+    let _ = std::fs::remove_dir_all(cameras.parent().unwrap());
+    o
+}
+
+/// The undamaged cameras kept being synchronized.
+fn assert_others_fresh(o: &Outcome) {
+    let published = o.summary.counters.published;
+    assert!(published > 0, "nothing published: {:?}", o.summary.counters);
+    for (c, (fresh, late, missing)) in o.decisions.iter().enumerate() {
+        if c == TARGET {
+            continue;
+        }
+        assert!(
+            *fresh > 0 && (fresh + late) as f64 >= FRESH * published as f64,
+            "camera {c}: fresh {fresh}, late {late}, missing {missing} of {published}"
+        );
+    }
+}
+
+#[test]
+fn a_stalled_camera_goes_missing_alone() {
+    let _g = serial();
+    let cameras = copy_cameras("stall");
+    let dir = target_dir(&cameras);
+    let mut index = Index::read(&dir);
+    // 600 ms without a frame: six scans with nothing to choose from.
+    index.rows.drain(30..48);
+    index.write(&dir);
+    let expected = index.rows.len() as u64;
+    let o = run_cameras("stall", cameras.clone());
+    assert_eq!(o.summary.camera_frames[TARGET], expected);
+    let (_, late, missing) = o.decisions[TARGET];
+    assert!(late + missing >= 3, "target: {:?}", o.decisions[TARGET]);
+    let health = o.summary.camera_health[TARGET].as_ref().expect("started");
+    assert_eq!(health.frames, expected, "{health:?}");
+    assert_others_fresh(&o);
+    assert_every_scan_accounted(&o.summary);
+}
+
+#[test]
+fn driver_flagged_frames_are_rejected_and_counted() {
+    let _g = serial();
+    let cameras = copy_cameras("flagged");
+    let dir = target_dir(&cameras);
+    let mut index = Index::read(&dir);
+    let flagged: Vec<usize> = (10..index.rows.len()).step_by(10).collect();
+    for &i in &flagged {
+        let f = u32::from_str_radix(index.rows[i][4].trim_start_matches("0x"), 16).unwrap();
+        index.rows[i][4] = format!("0x{:08x}", f | FLAG_ERROR);
+    }
+    index.write(&dir);
+    let total = index.rows.len() as u64;
+    let o = run_cameras("flagged", cameras.clone());
+    let health = o.summary.camera_health[TARGET].as_ref().expect("started");
+    assert_eq!(health.bad_frames, flagged.len() as u64, "{health:?}");
+    assert_eq!(health.frames, total - flagged.len() as u64, "{health:?}");
+    assert_eq!(health.reconnects, 0, "isolated bad frames do not reopen");
+    assert_eq!(
+        o.summary.camera_frames[TARGET],
+        total - flagged.len() as u64
+    );
+    assert_others_fresh(&o);
+    assert_every_scan_accounted(&o.summary);
+}
+
+#[test]
+fn corrupt_jpegs_are_counted_and_published_as_missing() {
+    let _g = serial();
+    let cameras = copy_cameras("corrupt");
+    let dir = target_dir(&cameras);
+    let mut index = Index::read(&dir);
+    let mut rng = FaultRng::new(11);
+    // A second of frames that look like JPEGs (start and end markers) but
+    // hold noise: they pass capture and fail in the decoder.
+    for i in 20..50 {
+        let len: usize = index.rows[i][9].parse().unwrap();
+        let mut bytes = vec![0xFF, 0xD8];
+        bytes.extend(rng.bytes(len - 4).into_iter().map(|b| b & 0x7F));
+        bytes.extend([0xFF, 0xD9]);
+        index.replace_frame(&dir, i, &bytes);
+    }
+    index.write(&dir);
+    let o = run_cameras("corrupt", cameras.clone());
+    let health = o.summary.camera_health[TARGET].as_ref().expect("started");
+    let decode_errors = o.summary.counters.decode_errors;
+    // Each of ~10 scans in that second chooses one of the noise frames
+    // (unless capture already rejected it).
+    assert!(
+        decode_errors + health.bad_frames >= 5,
+        "decode errors {decode_errors}, {health:?}"
+    );
+    let (_, _, missing) = o.decisions[TARGET];
+    assert!(
+        missing >= decode_errors,
+        "every undecodable choice is published as Missing: {:?}",
+        o.decisions[TARGET]
+    );
+    assert_others_fresh(&o);
+    assert_every_scan_accounted(&o.summary);
+}
+
+#[test]
+fn frames_of_the_wrong_size_are_counted_not_fused() {
+    let _g = serial();
+    let cameras = copy_cameras("size");
+    let dir = target_dir(&cameras);
+    let mut index = Index::read(&dir);
+    let small = small_jpeg(160, 120);
+    for i in 20..50 {
+        index.replace_frame(&dir, i, &small);
+    }
+    index.write(&dir);
+    let o = run_cameras("size", cameras.clone());
+    let health = o.summary.camera_health[TARGET].as_ref().expect("started");
+    let decode_errors = o.summary.counters.decode_errors;
+    assert!(
+        decode_errors + health.bad_frames >= 5,
+        "decode errors {decode_errors}, {health:?}"
+    );
+    assert_others_fresh(&o);
+    assert_every_scan_accounted(&o.summary);
+}
+
+/// A valid grey JPEG of `w`×`h`.
+fn small_jpeg(w: u16, h: u16) -> Vec<u8> {
+    let pixels: Vec<u8> = (0..usize::from(w) * usize::from(h))
+        .map(|i| (i % 251) as u8)
+        .collect();
+    let mut out = Vec::new();
+    jpeg_encoder::Encoder::new(&mut out, 90)
+        .encode(&pixels, w, h, jpeg_encoder::ColorType::Luma)
+        .unwrap();
+    out
+}
+
+fn mode() -> ModeRequest {
+    ModeRequest {
+        format: PixelFormat::Mjpeg,
+        width: 160,
+        height: 120,
+        fps: 30,
+    }
+}
+
+fn settings(name: &str) -> CaptureSettings {
+    let mut s = CaptureSettings::new(
+        name,
+        StampConfig {
+            latency_ns: 0,
+            exposure_ns: 8_000_000,
+        },
+    );
+    s.backoff = BackoffConfig {
+        initial: Duration::from_millis(20),
+        max: Duration::from_millis(100),
+    };
+    s
+}
+
+async fn wait_until(what: &str, mut ok: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !ok() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unplug_and_replug_leave_the_other_camera_streaming() {
+    let flags = TIMESTAMP_MONOTONIC | TSTAMP_SRC_SOE;
+    let jpeg = small_jpeg(160, 120);
+    let (open_a, ctl_a) = sim_camera("/dev/v4l/by-path/sim-a", mode());
+    let (open_b, ctl_b) = sim_camera("/dev/v4l/by-path/sim-b", mode());
+    let ring_a = Arc::new(FrameRing::new(8, 64 * 1024));
+    let ring_b = Arc::new(FrameRing::new(8, 64 * 1024));
+    let task_a = CameraTask::new(open_a, settings("a"), ring_a.clone());
+    let task_b = CameraTask::new(open_b, settings("b"), ring_b.clone());
+    let (health_a, health_b) = (task_a.health(), task_b.health());
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|s| *s).await;
+    };
+    let run_a = tokio::spawn(task_a.run(stopped(stop_rx.clone())));
+    let run_b = tokio::spawn(task_b.run(stopped(stop_rx)));
+
+    // (driver sequence, stamp) of the next frame.
+    let mut clock = (0u32, 1_000_000_000u64);
+    let feed = |clock: &mut (u32, u64), both: bool| {
+        ctl_b.frame(jpeg.clone(), clock.0, clock.1, flags);
+        if both {
+            ctl_a.frame(jpeg.clone(), clock.0, clock.1, flags);
+        }
+        clock.0 += 1;
+        clock.1 += 33_333_333;
+    };
+    for _ in 0..10 {
+        feed(&mut clock, true);
+    }
+    wait_until("10 frames each", || {
+        health_a.snapshot().frames == 10 && health_b.snapshot().frames == 10
+    })
+    .await;
+    ctl_a.unplug();
+    wait_until("a reconnecting", || {
+        health_a.snapshot().state == CameraState::Reconnecting
+    })
+    .await;
+    for _ in 0..10 {
+        feed(&mut clock, false);
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    wait_until("b unaffected", || health_b.snapshot().frames == 20).await;
+    assert_eq!(health_b.snapshot().state, CameraState::Streaming);
+    assert_eq!(health_b.snapshot().reconnects, 0);
+    ctl_a.replug();
+    wait_until("a reopened", || ctl_a.opens() == 2).await;
+    // The reopened stream restarts the driver's numbering.
+    clock.0 = 0;
+    for _ in 0..5 {
+        feed(&mut clock, true);
+    }
+    wait_until("a streams again", || health_a.snapshot().frames == 15).await;
+    let a = health_a.snapshot();
+    assert_eq!(a.state, CameraState::Streaming);
+    assert!(a.reconnects >= 1, "{a:?}");
+    assert_eq!(health_b.snapshot().frames, 25);
+    assert!(
+        ring_a.latest().is_some_and(|f| f.seq >= 10),
+        "numbering continues across the reopen"
+    );
+    let _ = stop_tx.send(true);
+    assert!(run_a.await.unwrap().is_ok());
+    assert!(run_b.await.unwrap().is_ok());
+}
