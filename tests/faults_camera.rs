@@ -165,8 +165,9 @@ fn driver_flagged_frames_are_rejected_and_counted() {
 }
 
 #[test]
-fn corrupt_jpegs_are_counted_and_published_as_missing() {
+fn corrupt_jpegs_are_counted_published_as_missing_and_logged_rate_limited() {
     let _g = serial();
+    capture_log();
     let cameras = copy_cameras("corrupt");
     let dir = target_dir(&cameras);
     let mut index = Index::read(&dir);
@@ -181,6 +182,7 @@ fn corrupt_jpegs_are_counted_and_published_as_missing() {
         index.replace_frame(&dir, i, &bytes);
     }
     index.write(&dir);
+    let mark = captured_log().len();
     let o = run_cameras("corrupt", cameras.clone());
     let health = o.summary.camera_health[TARGET].as_ref().expect("started");
     let decode_errors = o.summary.counters.decode_errors;
@@ -189,6 +191,18 @@ fn corrupt_jpegs_are_counted_and_published_as_missing() {
     assert!(
         decode_errors + health.bad_frames >= 5,
         "decode errors {decode_errors}, {health:?}"
+    );
+    // ~10 failures within one second, logged at most once a second (the
+    // limiter is per log site, whichever camera failed).
+    let log = captured_log()[mark..].to_owned();
+    let warnings = log
+        .lines()
+        .filter(|l| l.contains("fuse_stage") && l.contains("WARN"))
+        .count() as u64;
+    let bound = o.summary.elapsed_ns.div_ceil(1_000_000_000) + 1;
+    assert!(
+        warnings >= 1 && warnings <= bound && warnings < decode_errors,
+        "{decode_errors} decode errors logged as {warnings} warnings (bound {bound}):\n{log}"
     );
     let (_, _, missing) = o.decisions[TARGET];
     assert!(

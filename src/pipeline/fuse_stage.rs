@@ -18,6 +18,7 @@ use velodyne::scan::Scan;
 use velodyne::udp::monotonic_ns;
 use velodyne::Point;
 
+use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
 use super::stats::{Counter, PipelineStats, Stage};
 use super::{EventSender, PipelineEvent, PublishedFrame};
 use crate::fusion::{
@@ -96,7 +97,10 @@ impl FuseStage {
         for job in jobs {
             if let Err(e) = self.process(&job) {
                 self.stats.bump(Counter::publish_errors);
-                tracing::warn!("scan {}: {e}", job.scan.seq);
+                static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
+                if let Some(held) = LIMIT.allow(monotonic_ns()) {
+                    tracing::warn!("scan {}: {e}{}", job.scan.seq, held_note(held));
+                }
             }
         }
     }
@@ -130,7 +134,14 @@ impl FuseStage {
         for (camera, outcome) in outcomes.iter().enumerate() {
             if let CameraOutcome::DecodeFailed(reason) = outcome {
                 self.stats.bump(Counter::decode_errors);
-                tracing::warn!("scan {} camera {camera}: {reason}", scan.seq);
+                static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
+                if let Some(held) = LIMIT.allow(monotonic_ns()) {
+                    tracing::warn!(
+                        "scan {} camera {camera}: {reason}{}",
+                        scan.seq,
+                        held_note(held)
+                    );
+                }
                 // The header must not claim an image the layers do not hold.
                 if let Some(d) = job.decisions.iter().find(|d| d.camera == camera) {
                     let missing = SyncDecision {

@@ -28,6 +28,7 @@
 mod accounting;
 mod channels;
 mod fuse_stage;
+pub mod ratelimit;
 mod record;
 mod runner;
 mod sources;

@@ -15,6 +15,7 @@ use velodyne::udp::monotonic_ns;
 use super::channels::DropSender;
 use super::fuse_stage::FuseJob;
 use super::sources::{FrameMsg, ScanMsg};
+use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
 use super::stats::{Counter, PipelineStats, Stage};
 use crate::rig::Rig;
 use crate::roi::{Roi, DEFAULT_DEPTH_M};
@@ -88,7 +89,10 @@ impl SyncStage {
         let targets = self.targets(&scan);
         if let Err(e) = self.sync.begin_scan(scan.seq, &targets) {
             self.stats.bump(Counter::scans_unsynced);
-            tracing::warn!("sync: {e}");
+            static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
+            if let Some(held) = LIMIT.allow(now) {
+                tracing::warn!("sync: {e}{}", held_note(held));
+            }
             return;
         }
         self.pending.push_back(scan);
