@@ -55,9 +55,10 @@ pub fn pseudo_angle(x: f32, y: f32) -> f32 {
     let (ax, ay) = (x.abs(), y.abs());
     let below = y < 0.0;
     // Quadrant 0..3 counter-clockwise; odd quadrants measure from an axis
-    // where |y| is largest, so they use |x| to keep rising.
+    // where |y| is largest, so they use |x| to keep rising. Selects, not
+    // branches, so that a loop over lanes vectorizes.
     let odd = (x < 0.0) != below;
-    let quadrant = f32::from(u8::from(below) * 2 + u8::from(odd));
+    let quadrant = if below { 2.0 } else { 0.0 } + if odd { 1.0 } else { 0.0 };
     let part = if odd { ax } else { ay };
     quadrant + part / (ax + ay)
 }
@@ -80,27 +81,38 @@ impl SectorIndex {
         self.arcs.clear();
         self.len = points.len();
         for block in points.chunks(SECTOR_BLOCK) {
-            let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-            let mut nan = false;
+            // Per-lane extremes, folded at the end of the block: plain
+            // compares (NaN never wins one) that vectorize, where
+            // `f32::min` would not.
+            let mut lo = [f32::INFINITY; LANES];
+            let mut hi = [f32::NEG_INFINITY; LANES];
+            let mut nan = [false; LANES];
             for lanes in block.chunks(LANES) {
-                let mut a = [0.0f32; LANES];
+                let (mut x, mut y) = ([0.0f32; LANES], [0.0f32; LANES]);
                 for (i, p) in lanes.iter().enumerate() {
-                    a[i] = pseudo_angle(p.x, p.y);
+                    (x[i], y[i]) = (p.x, p.y);
                 }
-                // Short chunks repeat their first lane: no effect on the
+                // A short chunk repeats its first point: no effect on the
                 // extremes.
                 for i in lanes.len()..LANES {
-                    a[i] = a[0];
+                    (x[i], y[i]) = (x[0], y[0]);
                 }
-                for v in a {
-                    nan |= v.is_nan();
-                    lo = lo.min(v);
-                    hi = hi.max(v);
+                for i in 0..LANES {
+                    let a = pseudo_angle(x[i], y[i]);
+                    nan[i] |= a.is_nan();
+                    lo[i] = if a < lo[i] { a } else { lo[i] };
+                    hi[i] = if a > hi[i] { a } else { hi[i] };
                 }
             }
+            let lo = lo
+                .into_iter()
+                .fold(f32::INFINITY, |m, v| if v < m { v } else { m });
+            let hi = hi
+                .into_iter()
+                .fold(f32::NEG_INFINITY, |m, v| if v > m { v } else { m });
             // Past a half turn the block may straddle the +x axis, where
             // the pseudo-angle jumps from 4 to 0.
-            let arc = if nan || hi - lo > 2.0 {
+            let arc = if nan.contains(&true) || hi - lo > 2.0 {
                 ANYWHERE
             } else {
                 Arc {
