@@ -214,10 +214,12 @@ impl CameraModel {
             out.u[i] = u;
             out.v[i] = v;
             out.depth[i] = zc;
-            // `&` not `&&`: no branches, so the loop vectorizes. `!(a <= b)`
-            // keeps the scalar version's treatment of NaN.
-            out.inside[i] = !(zc <= 0.0)
-                & !(r2 > self.r2_limit)
+            // `&` not `&&`: no branches, so the loop vectorizes. Where the
+            // scalar version lets a NaN `zc` or `r2` through its early
+            // exits, the NaN reaches `u` and `v` and fails the bounds, so
+            // rejecting it here gives the same answer.
+            out.inside[i] = (zc > 0.0)
+                & (r2 <= self.r2_limit)
                 & (u >= -0.5)
                 & (u < self.u_max)
                 & (v >= -0.5)

@@ -175,6 +175,9 @@ pub fn fuse_camera_indexed(
     )
 }
 
+// The public entry points' arguments plus the optional index; a struct
+// for them would only rename the same eight things.
+#[allow(clippy::too_many_arguments)]
 fn fuse(
     model: &CameraModel,
     roi: &Roi,
@@ -298,8 +301,8 @@ impl ZBuffer<'_, '_> {
                 idx[i] = r.wrapping_mul(width as i32).wrapping_add(c);
             }
             let mut landed = 0u32;
-            for i in 0..LANES {
-                landed |= u32::from(in_roi[i] & q.inside[i]) << i;
+            for (i, (&roi, &inside)) in in_roi.iter().zip(&q.inside).enumerate() {
+                landed |= u32::from(roi & inside) << i;
             }
             while landed != 0 {
                 // The mask keeps the array indexing below free of bounds
