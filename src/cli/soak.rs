@@ -99,15 +99,34 @@ impl Totals {
     }
 }
 
-/// Resident set size of this process, KiB (Linux `/proc/self/status`).
-fn rss_kib() -> anyhow::Result<u64> {
+/// Resident memory of this process, KiB (Linux `/proc/self/status`).
+#[derive(Clone, Copy, Debug)]
+struct Rss {
+    total: u64,
+    /// Heap, stacks: what a leak grows.
+    anon: u64,
+    /// Shared memory (the iceoryx2 segments) touched.
+    shmem: u64,
+    /// Threads alive.
+    threads: u64,
+}
+
+fn rss() -> anyhow::Result<Rss> {
     let status =
         std::fs::read_to_string("/proc/self/status").context("reading /proc/self/status")?;
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .context("no VmRSS line in /proc/self/status")
+    let field = |name: &str| -> anyhow::Result<u64> {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .with_context(|| format!("no {name} line in /proc/self/status"))
+    };
+    Ok(Rss {
+        total: field("VmRSS:")?,
+        anon: field("RssAnon:")?,
+        shmem: field("RssShmem:")?,
+        threads: field("Threads:")?,
+    })
 }
 
 fn fixture_dir(arg: Option<PathBuf>) -> PathBuf {
@@ -174,8 +193,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     let mut rng = FaultRng::new(args.seed);
     let mut totals = Totals::default();
-    let rss_start = rss_kib()?;
-    let mut rss: Vec<(f64, u64)> = vec![(0.0, rss_start)];
+    let rss_start = rss()?.total;
+    let mut samples: Vec<(f64, Rss)> = vec![(0.0, rss()?)];
     let mut warm: Option<u64> = None;
     let mut next_sample = 60.0_f64.min(args.duration / 2.0);
     println!(
@@ -205,24 +224,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None)
             .with_context(|| format!("soak loop {}", totals.loops + 1))?;
         totals.add(&summary.counters, &summary.lidar);
-        let now = rss_kib()?;
+        let now = rss()?;
         let t = started.elapsed().as_secs_f64();
         if warm.is_none() {
             // The first loop maps the shared memory and grows the pools;
             // growth is measured from here.
-            warm = Some(now);
-            rss.push((t, now));
+            warm = Some(now.total);
+            samples.push((t, now));
         } else if t >= next_sample {
-            rss.push((t, now));
+            samples.push((t, now));
             next_sample += 60.0;
         }
     }
-    let rss_end = rss_kib()?;
+    let end = rss()?;
+    let rss_end = end.total;
     let elapsed = started.elapsed().as_secs_f64();
-    rss.push((elapsed, rss_end));
+    samples.push((elapsed, end));
     let _ = std::fs::remove_dir_all(&work);
 
-    print_report(&totals, &rss, elapsed);
+    print_report(&totals, &samples, elapsed);
     let warm = warm.unwrap_or(rss_start);
     let growth = rss_end.saturating_sub(warm);
     println!(
@@ -244,7 +264,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_report(t: &Totals, rss: &[(f64, u64)], elapsed: f64) {
+fn print_report(t: &Totals, rss: &[(f64, Rss)], elapsed: f64) {
     println!(
         "soak: {} loops in {elapsed:.0} s; faults injected (kind: loops, packets touched):",
         t.loops
@@ -277,8 +297,11 @@ fn print_report(t: &Totals, rss: &[(f64, u64)], elapsed: f64) {
         l.incomplete_scans,
         l.kernel_drops
     );
-    println!("RSS (s, KiB):");
-    for (s, kib) in rss {
-        println!("  {s:>6.0} {kib:>8}");
+    println!("memory (s: RSS, anon, shmem KiB; threads):");
+    for (s, r) in rss {
+        println!(
+            "  {s:>6.0}: {:>8} {:>8} {:>8} {:>4}",
+            r.total, r.anon, r.shmem, r.threads
+        );
     }
 }

@@ -131,7 +131,10 @@ pub fn assert_cameras_fresh(o: &Outcome, min_share: f64) {
     for (c, (fresh, late, missing)) in o.decisions.iter().enumerate() {
         assert!(
             *fresh > 0 && (fresh + late) as f64 >= min_share * published as f64,
-            "camera {c}: fresh {fresh}, late {late}, missing {missing} of {published} published"
+            "camera {c}: fresh {fresh}, late {late}, missing {missing} of {published} published \
+             (LiDAR clock resets {}: a false one, from a loaded machine delaying packets, \
+             shifts the scans off the frames)",
+            o.summary.lidar.clock_resets
         );
     }
 }
