@@ -57,6 +57,13 @@ pub struct Args {
     /// removed afterwards).
     #[arg(long)]
     pub work: Option<PathBuf>,
+    /// Do not publish the per-camera streaming views.
+    #[arg(long)]
+    pub no_views: bool,
+    /// Internal: be the view subscriber process for this prefix and
+    /// camera count (`PREFIX:N`), printing one line per view.
+    #[arg(long, hide = true)]
+    pub subscribe_views: Option<String>,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -75,6 +82,11 @@ struct Figures {
     subscriber_p50_ms: f64,
     subscriber_p99_ms: f64,
     subscriber_max_ms: f64,
+    views_measured: usize,
+    view_p50_ms: f64,
+    view_p99_ms: f64,
+    view_max_ms: f64,
+    views_published: u64,
     publish_p50_ms: f64,
     publish_p99_ms: f64,
     cpu_pct: f64,
@@ -91,6 +103,9 @@ struct Figures {
 
 /// Runs the bench.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(spec) = &args.subscribe_views {
+        return super::bench_views::subscribe(spec);
+    }
     let started = Instant::now();
     let work = args.work.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("hydraview-bench-{}", std::process::id()))
@@ -190,7 +205,8 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     let rig = Rig::load(&rig_path).with_context(|| format!("loading {}", rig_path.display()))?;
     let rev_s = 60.0 / rig.lidar.rpm.max(1.0);
     let span_s = recording_seconds(&source.join("lidar.pcap"))?;
-    let needed = (args.scans + args.warmup + 5) as f64 * rev_s;
+    // Margin for scans a loaded machine loses (dropped, unsynchronized).
+    let needed = (args.scans + args.warmup) as f64 * 1.4 * rev_s;
     let copies = (needed / span_s).ceil().max(1.0) as u32;
     let looped_dir = work.join("looped");
     let looped = write_looped(&source, &looped_dir, &rig, copies)?;
@@ -218,7 +234,13 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     config.prefix = prefix.clone();
     config.heartbeat = Duration::from_millis(500);
     config.lidar_delay_ns = lidar_delay_ns(&source);
+    config.stream_views = !args.no_views;
     let mut viewer = spawn_viewer(&prefix)?;
+    let mut view_sub = if args.no_views {
+        None
+    } else {
+        Some(spawn_view_subscriber(&prefix, rig.cameras.len())?)
+    };
 
     let (tx, rx) = crossbeam_channel::bounded(1024);
     let stop = Arc::new(AtomicBool::new(false));
@@ -251,6 +273,10 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         Err(_) => anyhow::bail!("the pipeline thread panicked"),
     };
     let lines = finish_viewer(&mut viewer)?;
+    let view_lines = match view_sub.as_mut() {
+        Some(child) => finish_viewer(child)?,
+        None => Vec::new(),
+    };
     let (Some((c0, t0)), Some((c1, t1))) = (window, last) else {
         anyhow::bail!(
             "only {published} frames published: fewer than --warmup {}",
@@ -294,12 +320,23 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         }
     };
     let mut publish_sorted = publish_ms.clone();
+    let mut view_ms: Vec<f64> = view_lines
+        .iter()
+        .filter_map(|l| parse_view_sub_line(l))
+        .filter(|(swept, _)| *swept >= c0.wall_ns)
+        .map(|(_, ms)| ms)
+        .collect();
     Ok(Figures {
         label,
         scans_measured: sub_ms.len(),
         subscriber_p50_ms: percentile(&mut sub_ms, 50.0),
         subscriber_p99_ms: percentile(&mut sub_ms, 99.0),
         subscriber_max_ms: percentile(&mut sub_ms, 100.0),
+        views_measured: view_ms.len(),
+        view_p50_ms: percentile(&mut view_ms, 50.0),
+        view_p99_ms: percentile(&mut view_ms, 99.0),
+        view_max_ms: percentile(&mut view_ms, 100.0),
+        views_published: summary.counters.views_published,
         publish_p50_ms: percentile(&mut publish_sorted, 50.0),
         publish_p99_ms: percentile(&mut publish_sorted, 99.0),
         cpu_pct: 100.0 * c1.cpu_ns.saturating_sub(c0.cpu_ns) as f64 / wall,
@@ -353,6 +390,28 @@ fn spawn_viewer(prefix: &str) -> anyhow::Result<Child> {
         .context("starting the subscriber process (hydraview view)")
 }
 
+fn spawn_view_subscriber(prefix: &str, cameras: usize) -> anyhow::Result<Child> {
+    let exe = std::env::current_exe().context("locating the hydraview binary")?;
+    Command::new(exe)
+        .args(["bench", "--subscribe-views", &format!("{prefix}:{cameras}")])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the view subscriber process")
+}
+
+/// `(swept_ns, latency_ms)` of a view subscriber line.
+fn parse_view_sub_line(line: &str) -> Option<(u64, f64)> {
+    let field = |k: &str| line.split_whitespace().find_map(|w| w.strip_prefix(k));
+    if !line.starts_with("view ") {
+        return None;
+    }
+    Some((
+        field("swept_ns=")?.parse().ok()?,
+        field("latency_ms=")?.parse().ok()?,
+    ))
+}
+
 /// Collects the viewer's lines until it has been quiet for a second after
 /// the pipeline ended, then stops it.
 fn finish_viewer(child: &mut Child) -> anyhow::Result<Vec<String>> {
@@ -404,6 +463,18 @@ fn table(f: &Figures) -> String {
         "p99 ≤ 8 ms (paper: 40 ms per cycle)",
     );
     s += &row(
+        "sector swept → camera view at a subscriber (other process), p50 / p99 / max",
+        if f.views_measured == 0 {
+            format!("none received ({} published)", f.views_published)
+        } else {
+            format!(
+                "{:.2} / {:.2} / {:.2} ms over {} views ({} published)",
+                f.view_p50_ms, f.view_p99_ms, f.view_max_ms, f.views_measured, f.views_published
+            )
+        },
+        "p99 ≤ 3 ms",
+    );
+    s += &row(
         "scan end → published (daemon side), p50 / p99",
         format!("{:.2} / {:.2} ms", f.publish_p50_ms, f.publish_p99_ms),
         "",
@@ -451,6 +522,9 @@ mod tests {
         let l = "seq=12 scan=340 latency_ms=3.210 transport_ms=0.081 cams=F:+1.20,L:-17.00,M";
         assert_eq!(parse_view_line(l), Some((340, 3.21)));
         assert_eq!(parse_view_line("seq=1 latency_ms=x"), None);
+        let v = "view cam=0 scan=41 seq=3 status=fresh frame_ns=5 swept_ns=77 received_ns=99 latency_ms=0.812 rgb=00ff depth_px=12";
+        assert_eq!(parse_view_sub_line(v), Some((77, 0.812)));
+        assert_eq!(parse_view_sub_line("subscribed"), None);
         assert_eq!(parse_size("640x480"), Ok((640, 480)));
         assert!(parse_size("640").is_err());
     }

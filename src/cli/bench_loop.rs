@@ -174,7 +174,7 @@ mod tests {
             "fixture {} missing (regenerate with `hydraview sim`)",
             src.display()
         );
-        let rig = Rig::load(src.join("rig.toml")).unwrap();
+        let rig = Rig::load(&src.join("rig.toml")).unwrap();
         let dst = std::env::temp_dir().join(format!("hv-bench-loop-test-{}", std::process::id()));
         let looped = write_looped(src, &dst, &rig, 2).unwrap();
         let orig = Recording::open(src.join("cameras").join(&rig.cameras[0].name)).unwrap();

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_loop;
 pub mod bench_stats;
+pub mod bench_views;
 pub mod calib;
 pub mod calib_check;
 pub mod calib_extrinsics;

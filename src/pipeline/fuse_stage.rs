@@ -265,7 +265,7 @@ fn run_work(
     out
 }
 
-fn zero_layers(v: &mut CameraLayersMut<'_>) {
+pub(super) fn zero_layers(v: &mut CameraLayersMut<'_>) {
     if let Some(b) = v.rgb.as_deref_mut() {
         b.fill(0);
     }

@@ -34,6 +34,7 @@ mod runner;
 mod sources;
 pub mod stats;
 mod sync_stage;
+mod view_stage;
 
 use std::future::Future;
 use std::net::{IpAddr, SocketAddr};
@@ -130,6 +131,10 @@ pub struct PipelineConfig {
     pub heartbeat: Duration,
     /// Capacity of the scan and job channels (drop-oldest beyond).
     pub queue: usize,
+    /// Also publish each camera's view on `<prefix>/view/<i>` as soon as
+    /// the sweep has left its sector and its frame is there (streaming
+    /// synchronization), beside the whole-scan fused frame.
+    pub stream_views: bool,
 }
 
 impl PipelineConfig {
@@ -148,6 +153,7 @@ impl PipelineConfig {
             publish_points: true,
             heartbeat: Duration::from_secs(1),
             queue: 2,
+            stream_views: true,
         }
     }
 

@@ -211,32 +211,40 @@ pub(super) async fn start(
         sources::spawn("hv-sync", move || sync.run(scan_rx, frame_rx))?,
     ));
 
+    let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();
+    let views = super::view_stage::start(&config, &layout, &rings, &stats, &mut threads)?;
+    let shared_memory_bytes =
+        shared_memory_bytes + views.as_ref().map_or(0, |v| v.shared_memory_bytes);
+
     // Cameras.
     let (camera_stop, camera_stop_rx) = tokio::sync::watch::channel(false);
     let mut camera_tasks = Vec::new();
-    let camera_health: Vec<super::accounting::HealthSlot> =
-        inputs.iter().map(|_| Default::default()).collect();
+    let mut camera_health = Vec::new();
     for (c, input) in inputs.into_iter().enumerate() {
-        camera_tasks.extend(spawn_camera(
+        let (tasks, health) = spawn_camera(
             c,
             input,
-            camera_health[c].clone(),
             frame_tx.clone(),
             record_tx.clone(),
             stats.clone(),
             camera_stop_rx.clone(),
-        ));
+            views.as_ref().map(|v| v.frames.clone()),
+        );
+        camera_tasks.extend(tasks);
+        camera_health.push(health);
     }
     drop(frame_tx);
 
     // LiDAR thread (and the replay sender) last, so nothing is missed.
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let lidar_counters = super::accounting::LidarSlot::default();
-    let stream =
+    let mut stream =
         LidarStream::new(sources::stream_config(rig)?).map_err(|e| PipelineError::Config {
             field: "rig.lidar",
             reason: e.to_string(),
         })?;
+    let sectors = views.as_ref().map(|v| v.tap(&mut stream)).transpose()?;
+    drop(views);
     let replay_done = match capture {
         Some(capture) => {
             let done = Arc::new(AtomicBool::new(false));
@@ -265,6 +273,7 @@ pub(super) async fn start(
         last_packet_ns: last_packet_ns.clone(),
         record: record_tx,
         counters: lidar_counters.clone(),
+        sectors,
     };
     threads.push(("hv-lidar", sources::spawn("hv-lidar", move || lidar.run())?));
 
@@ -285,16 +294,22 @@ pub(super) async fn start(
     })
 }
 
-/// The camera's capture task and the forwarder of its stamps.
+/// The camera's capture task and the forwarder of its stamps, and where
+/// the task leaves its health counters.
 fn spawn_camera(
     camera: usize,
     input: CameraInput,
-    health: super::accounting::HealthSlot,
     frames: DropSender<FrameMsg>,
     record: Option<DropSender<RecordItem>>,
     stats: Arc<PipelineStats>,
     stop: tokio::sync::watch::Receiver<bool>,
-) -> Vec<tokio::task::JoinHandle<()>> {
+    views: Option<DropSender<FrameMsg>>,
+) -> (
+    Vec<tokio::task::JoinHandle<()>>,
+    super::accounting::HealthSlot,
+) {
+    let health = super::accounting::HealthSlot::default();
+    let slot = health.clone();
     let CameraInput {
         name,
         ring,
@@ -366,6 +381,10 @@ fn spawn_camera(
                         time_ns: sources::shift(s.time_ns, shift_ns),
                     },
                 };
+                if let Some(v) = &views {
+                    // The view stage stopping is no reason to stop here.
+                    let _ = v.send(msg);
+                }
                 if frames.send(msg).is_err() {
                     return;
                 }
@@ -373,7 +392,7 @@ fn spawn_camera(
         }
         tracing::debug!("camera {name}: forwarder ends");
     });
-    vec![capture, forward]
+    (vec![capture, forward], slot)
 }
 
 impl Running {

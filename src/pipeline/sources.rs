@@ -197,6 +197,16 @@ pub(super) struct LidarThread {
     pub record: Option<DropSender<RecordItem>>,
     /// Where the receiver's and stream's counters are copied to.
     pub counters: super::accounting::LidarSlot,
+    /// Sector-swept events for the streaming views, if enabled.
+    pub sectors: Option<SectorTap>,
+}
+
+/// Hands the assembler's sector-swept events, with the sector's points,
+/// to the view stage.
+pub(super) struct SectorTap {
+    /// Camera of each registered sector, by `SectorId::index`.
+    pub cameras: Vec<usize>,
+    pub tx: DropSender<super::view_stage::SectorMsg>,
 }
 
 impl LidarThread {
@@ -266,7 +276,35 @@ impl LidarThread {
         super::accounting::store(&self.counters, c);
     }
 
+    fn forward_sectors(&mut self) {
+        let Some(tap) = &self.sectors else {
+            return;
+        };
+        let assembler = self.stream.assembler();
+        while let Some(ev) = assembler.poll_sector_swept() {
+            let Some(&camera) = tap.cameras.get(ev.sector.index()) else {
+                continue;
+            };
+            let mut points = Vec::with_capacity(ev.points as usize);
+            // An evicted sector (history overrun) has no points to fuse.
+            if assembler.swept_points_into(&ev, &mut points).is_err() {
+                continue;
+            }
+            let msg = super::view_stage::SectorMsg {
+                camera,
+                revolution: ev.revolution,
+                end_ns: ev.end_ns,
+                points,
+            };
+            if tap.tx.send(msg).is_err() {
+                self.sectors = None;
+                return;
+            }
+        }
+    }
+
     fn forward_scans(&mut self) {
+        self.forward_sectors();
         while let Some(scan) = self.stream.poll_scan() {
             self.stats.bump(Counter::scans);
             if self.scans.send(scan).is_err() {

@@ -240,6 +240,10 @@ pub struct Counters {
     pub missing: u64,
     /// Events not delivered because the event channel was full.
     pub events_dropped: u64,
+    /// Per-camera streaming views sent (all cameras).
+    pub views_published: u64,
+    /// Sector-swept events dropped because the view stage's queue was full.
+    pub sectors_dropped: u64,
 }
 
 macro_rules! atomic_counters {
@@ -281,6 +285,8 @@ atomic_counters!(
     late,
     missing,
     events_dropped,
+    views_published,
+    sectors_dropped,
 );
 
 /// Shared statistics: atomics for counters, a mutex per histogram (each is

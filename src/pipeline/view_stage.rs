@@ -1,0 +1,357 @@
+//! The per-camera streaming views: as soon as the sweep has left a
+//! camera's ROI (a sector-swept event from the LiDAR thread, with that
+//! sector's points) and the camera's frame for it is there, the
+//! [`StreamingSync`] decides and this stage decodes the chosen JPEG
+//! straight into a loaned `<prefix>/view/<i>` sample, fuses the sector's
+//! points into it and sends. The front camera's view can leave most of a
+//! revolution before the whole scan's fused frame.
+//!
+//! Runs on its own thread beside the whole-scan sync/fuse stages, fed by
+//! its own drop-oldest channels, so a slow view never holds up the fused
+//! frame or the LiDAR path.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use camera::FrameRing;
+use velodyne::stream::LidarStream;
+
+use crossbeam_channel::{never, select, Receiver};
+use velodyne::udp::monotonic_ns;
+use velodyne::Point;
+
+use super::channels::{bounded, DropSender, Overflow};
+use super::fuse_stage::{zero_layers, CameraCtx};
+use super::sources::{FrameMsg, SectorTap};
+use super::stats::{Counter, PipelineStats};
+use super::{PipelineConfig, PipelineError};
+use crate::fusion::{fuse_camera_with, DepthClear, FuseOptions, FusedLayout};
+use crate::projection::CameraModel;
+use crate::roi::{Roi, DEFAULT_DEPTH_M};
+use crate::sync::{SectorDecision, StreamingSync, SyncConfig, SyncError, SyncStatus};
+use crate::toi::{measured_crossing_ns, DEFAULT_HALF_WINDOW_DEG};
+use crate::transport::{TransportError, ViewPublisher};
+
+/// Longest wait without a deadline: bounds how late a stop is seen.
+const IDLE_WAIT: Duration = Duration::from_millis(100);
+
+/// One camera's sector swept, with its points.
+pub(super) struct SectorMsg {
+    pub camera: usize,
+    /// The assembler's revolution count: the views' `scan_seq`.
+    pub revolution: i64,
+    /// Time of the sweep's last point in the sector.
+    pub end_ns: u64,
+    pub points: Vec<Point>,
+}
+
+/// A swept sector waiting for its camera's decision.
+struct Swept {
+    revolution: u64,
+    end_ns: u64,
+    points: Vec<Point>,
+}
+
+/// Owns the view publishers; runs on its own thread.
+pub(super) struct ViewStage {
+    sync: StreamingSync,
+    publishers: Vec<ViewPublisher>,
+    cameras: Vec<CameraCtx>,
+    pending: Vec<VecDeque<Swept>>,
+    max_pending: usize,
+    delay_ns: u64,
+    stats: Arc<PipelineStats>,
+    jpeg: Vec<u8>,
+}
+
+impl ViewStage {
+    pub fn new(
+        publishers: Vec<ViewPublisher>,
+        cameras: Vec<CameraCtx>,
+        config: SyncConfig,
+        delay_ns: u64,
+        stats: Arc<PipelineStats>,
+    ) -> Result<ViewStage, SyncError> {
+        let n = cameras.len();
+        Ok(ViewStage {
+            sync: StreamingSync::new(n, config)?,
+            publishers,
+            cameras,
+            pending: (0..n).map(|_| VecDeque::new()).collect(),
+            max_pending: config.max_pending + 1,
+            delay_ns,
+            stats,
+            jpeg: Vec::new(),
+        })
+    }
+
+    /// A sector was swept.
+    fn on_sector(&mut self, msg: SectorMsg) {
+        let Some(ctx) = self.cameras.get(msg.camera) else {
+            return;
+        };
+        let revolution = msg.revolution.max(0) as u64;
+        // As the whole-scan stage: the measured crossing of the ROI centre,
+        // else the middle of the sector's sweep.
+        let target =
+            measured_crossing_ns(&msg.points, ctx.roi.center_deg(), DEFAULT_HALF_WINDOW_DEG)
+                .unwrap_or(msg.end_ns)
+                .saturating_sub(self.delay_ns);
+        if let Err(e) = self.sync.sector_swept(msg.camera, revolution, target) {
+            tracing::warn!("views: {e}");
+            return;
+        }
+        let q = &mut self.pending[msg.camera];
+        if q.len() >= self.max_pending {
+            q.pop_front();
+        }
+        q.push_back(Swept {
+            revolution,
+            end_ns: msg.end_ns,
+            points: msg.points,
+        });
+    }
+
+    fn on_frame(&mut self, msg: FrameMsg) {
+        if self.sync.push_frame(msg.camera, msg.stamp).is_err() {
+            self.stats.bump(Counter::frames_rejected);
+        }
+    }
+
+    /// Publishes every view decided by `now`.
+    fn poll(&mut self, now: u64) {
+        while let Some(d) = self.sync.poll(now) {
+            let cam = d.decision.camera;
+            let Some(q) = self.pending.get_mut(cam) else {
+                continue;
+            };
+            while q.front().is_some_and(|s| s.revolution != d.scan_seq) {
+                q.pop_front();
+            }
+            let Some(swept) = q.pop_front() else {
+                continue;
+            };
+            match self.publish(&d, &swept) {
+                Ok(_) => self.stats.bump(Counter::views_published),
+                Err(e) => {
+                    self.stats.bump(Counter::publish_errors);
+                    tracing::warn!("view {cam} revolution {}: {e}", swept.revolution);
+                }
+            }
+        }
+    }
+
+    fn publish(&mut self, d: &SectorDecision, swept: &Swept) -> Result<SyncStatus, TransportError> {
+        let cam = d.decision.camera;
+        let (Some(publisher), Some(ctx)) = (self.publishers.get(cam), self.cameras.get(cam)) else {
+            return Ok(SyncStatus::Missing);
+        };
+        let mut sample = publisher.loan()?;
+        sample.set_swept(swept.revolution, swept.end_ns);
+        let mut decision = d.decision;
+        let failed = {
+            let mut view = sample.layers_mut()?;
+            match decision.frame {
+                None => {
+                    zero_layers(&mut view);
+                    None
+                }
+                Some(frame) => {
+                    let decoded = match view.rgb.as_deref_mut() {
+                        Some(rgb) => ctx
+                            .ring
+                            .decode_into(frame.seq, &mut self.jpeg, rgb)
+                            .map(|_| ())
+                            .map_err(|e| e.to_string()),
+                        None => Ok(()),
+                    };
+                    let fused = decoded.and_then(|()| {
+                        fuse_camera_with(
+                            &ctx.model,
+                            &ctx.roi,
+                            &swept.points,
+                            frame.time_ns,
+                            &mut view,
+                            FuseOptions {
+                                clear: DepthClear::Fill,
+                                cloud: None,
+                            },
+                        )
+                        .map(|_| ())
+                        .map_err(|e| format!("fusion: {e}"))
+                    });
+                    match fused {
+                        Ok(()) => None,
+                        Err(reason) => {
+                            zero_layers(&mut view);
+                            Some(reason)
+                        }
+                    }
+                }
+            }
+        };
+        if let Some(reason) = failed {
+            self.stats.bump(Counter::decode_errors);
+            tracing::warn!("view {cam} revolution {}: {reason}", swept.revolution);
+            // The header must not claim an image the layers do not hold.
+            decision.status = SyncStatus::Missing;
+            decision.frame = None;
+            decision.gap_ns = 0;
+        }
+        sample.set_decision(&decision)?;
+        sample.send()?;
+        Ok(decision.status)
+    }
+
+    /// Runs on the clock until the sector channel closes; then decides
+    /// what is left with the frames there are.
+    pub fn run(mut self, sectors: Receiver<SectorMsg>, frames: Receiver<FrameMsg>) {
+        let mut frames = frames;
+        loop {
+            let now = monotonic_ns();
+            self.poll(now);
+            let wait = match self.sync.next_deadline() {
+                Some(d) => Duration::from_nanos(d.saturating_sub(now)).min(IDLE_WAIT),
+                None => IDLE_WAIT,
+            };
+            select! {
+                recv(sectors) -> m => match m {
+                    Ok(s) => self.on_sector(s),
+                    Err(_) => break,
+                },
+                recv(frames) -> m => match m {
+                    Ok(f) => self.on_frame(f),
+                    Err(_) => frames = never(),
+                },
+                default(wait) => {}
+            }
+        }
+        for f in frames.try_iter() {
+            self.on_frame(f);
+        }
+        self.poll(u64::MAX);
+    }
+}
+
+/// The view stage started, waiting for its inputs.
+pub(super) struct Views {
+    /// Where the camera forwarders send frame stamps.
+    pub frames: DropSender<FrameMsg>,
+    sectors: DropSender<SectorMsg>,
+    rois: Vec<Roi>,
+    /// Shared memory of the view publishers, bytes.
+    pub shared_memory_bytes: u64,
+}
+
+impl Views {
+    /// Registers every camera's ROI as a sector of `stream`'s assembler and
+    /// returns the tap the LiDAR thread feeds.
+    pub fn tap(&self, stream: &mut LidarStream) -> Result<SectorTap, PipelineError> {
+        let assembler = stream.assembler();
+        let mut cameras = Vec::with_capacity(self.rois.len());
+        for (camera, roi) in self.rois.iter().enumerate() {
+            let id = assembler
+                .register_sector(roi.min_deg as f32, roi.max_deg as f32)
+                .map_err(|e| PipelineError::Config {
+                    field: "rig.camera",
+                    reason: format!("camera {camera} ROI as a LiDAR sector: {e}"),
+                })?;
+            // Ids are handed out in registration order.
+            if id.index() != cameras.len() {
+                return Err(PipelineError::Config {
+                    field: "rig.camera",
+                    reason: format!("sector id {} for camera {camera}", id.index()),
+                });
+            }
+            cameras.push(camera);
+        }
+        Ok(SectorTap {
+            cameras,
+            tx: self.sectors.clone(),
+        })
+    }
+}
+
+/// Creates the view publishers and starts the view thread, if
+/// `config.stream_views`.
+pub(super) fn start(
+    config: &PipelineConfig,
+    layout: &FusedLayout,
+    rings: &[Arc<FrameRing>],
+    stats: &Arc<PipelineStats>,
+    threads: &mut Vec<(&'static str, JoinHandle<()>)>,
+) -> Result<Option<Views>, PipelineError> {
+    if !config.stream_views {
+        return Ok(None);
+    }
+    let node = format!("hydraview-{}", std::process::id());
+    let mut publishers = Vec::with_capacity(rings.len());
+    for camera in 0..rings.len() {
+        publishers.push(
+            ViewPublisher::builder()
+                .prefix(&config.prefix)
+                .camera(layout, camera)
+                .node_name(&format!("{node}-view{camera}"))
+                .create()?,
+        );
+    }
+    let shared_memory_bytes = publishers
+        .iter()
+        .map(ViewPublisher::shared_memory_bytes)
+        .sum();
+    let rois: Vec<Roi> = config
+        .rig
+        .cameras
+        .iter()
+        .map(|c| Roi::of_camera(c, DEFAULT_DEPTH_M))
+        .collect();
+    let cameras: Vec<CameraCtx> = config
+        .rig
+        .cameras
+        .iter()
+        .zip(rings)
+        .zip(&rois)
+        .map(|((c, ring), roi)| CameraCtx {
+            model: CameraModel::new(c),
+            roi: *roi,
+            ring: ring.clone(),
+        })
+        .collect();
+    let stage = ViewStage::new(
+        publishers,
+        cameras,
+        config.sync,
+        config.lidar_delay_ns,
+        stats.clone(),
+    )
+    .map_err(|e| PipelineError::Config {
+        field: "sync",
+        reason: e.to_string(),
+    })?;
+    // A revolution of sectors and of frames fits; beyond, the oldest go.
+    let n = rings.len();
+    let (sector_tx, sector_rx) = bounded(
+        4 * n,
+        Overflow::DropOldest,
+        stats.clone(),
+        Counter::sectors_dropped,
+    );
+    let (frame_tx, frame_rx) = bounded(
+        64 * n,
+        Overflow::DropOldest,
+        stats.clone(),
+        Counter::frames_dropped,
+    );
+    threads.push((
+        "hv-views",
+        super::sources::spawn("hv-views", move || stage.run(sector_rx, frame_rx))?,
+    ));
+    Ok(Some(Views {
+        frames: frame_tx,
+        sectors: sector_tx,
+        rois,
+        shared_memory_bytes,
+    }))
+}
