@@ -1,0 +1,200 @@
+//! Per-camera streaming views end to end: the fixture replayed through the
+//! pipeline, a view subscriber in another process (`hydraview bench
+//! --subscribe-views`), every view's header and layers consistent, the
+//! chosen frames' RGB equal to the fixture JPEGs decoded here, missing
+//! views black, and the views of cameras swept early in the scan received
+//! before the scan's whole fused frame was published.
+
+use std::collections::HashMap;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use hydraview::pipeline::{
+    self, CameraSource, LidarSource, PipelineConfig, PipelineEvent, ReplayRate,
+};
+use hydraview::rig::Rig;
+use hydraview::subscribe::layer_checksum;
+
+fn fixture() -> PathBuf {
+    let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo"));
+    assert!(
+        dir.join("rig.toml").is_file() && dir.join("lidar.pcap").is_file(),
+        "fixture {} missing (regenerate with `hydraview sim --out fixtures/demo --duration 3 --seed 1 --image-scale 0.5`)",
+        dir.display()
+    );
+    dir.to_path_buf()
+}
+
+#[derive(Debug)]
+struct View {
+    cam: usize,
+    status: String,
+    frame_ns: u64,
+    swept_ns: u64,
+    received_ns: u64,
+    rgb: u64,
+    depth_px: usize,
+}
+
+fn parse(line: &str) -> Option<View> {
+    let rest = line.strip_prefix("view ")?;
+    let f: HashMap<&str, &str> = rest
+        .split_whitespace()
+        .filter_map(|w| w.split_once('='))
+        .collect();
+    Some(View {
+        cam: f.get("cam")?.parse().ok()?,
+        status: f.get("status")?.to_string(),
+        frame_ns: f.get("frame_ns")?.parse().ok()?,
+        swept_ns: f.get("swept_ns")?.parse().ok()?,
+        received_ns: f.get("received_ns")?.parse().ok()?,
+        rgb: u64::from_str_radix(f.get("rgb")?, 16).ok()?,
+        depth_px: f.get("depth_px")?.parse().ok()?,
+    })
+}
+
+#[test]
+fn views_reach_another_process_consistent_and_early() {
+    let dir = fixture();
+    let rig = Rig::load(&dir.join("rig.toml")).unwrap();
+    let n = rig.cameras.len();
+    let prefix = format!("hv-views-test-{}", std::process::id());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hydraview"))
+        .args(["bench", "--subscribe-views", &format!("{prefix}:{n}")])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("starting the view subscriber");
+    let stdout = child.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+            .collect::<Vec<_>>()
+    });
+
+    let mut config = PipelineConfig::new(
+        rig.clone(),
+        LidarSource::Pcap {
+            path: dir.join("lidar.pcap"),
+            rate: ReplayRate::RealTime,
+        },
+        CameraSource::Recording {
+            dir: dir.join("cameras"),
+            rate: ReplayRate::RealTime,
+        },
+    );
+    config.prefix = prefix;
+    assert!(config.stream_views, "views are on by default");
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let summary =
+        pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), Some(tx)).unwrap();
+    let fused: Vec<_> = rx
+        .try_iter()
+        .filter_map(|e| match e {
+            PipelineEvent::Published(f) => Some(f),
+            _ => None,
+        })
+        .collect();
+    // The subscriber ends by itself a few seconds after the last view.
+    let status = child.wait().unwrap();
+    let lines = reader.join().unwrap();
+    assert!(status.success(), "view subscriber failed: {lines:?}");
+    let views: Vec<View> = lines.iter().filter_map(|l| parse(l)).collect();
+    assert!(
+        summary.counters.views_published > 0,
+        "{:?}",
+        summary.counters
+    );
+    assert!(!fused.is_empty());
+
+    // Recording time of every fixture frame → its index, per camera.
+    let clock = summary.replay_clock.expect("a replay has a clock");
+    let recordings: Vec<camera::Recording> = rig
+        .cameras
+        .iter()
+        .map(|c| camera::Recording::open(dir.join("cameras").join(&c.name)).unwrap())
+        .collect();
+    let mut jpeg = Vec::new();
+    let (mut matched, mut missing) = (0usize, 0usize);
+    for v in &views {
+        assert!(v.cam < n, "{v:?}");
+        let cam = &rig.cameras[v.cam];
+        let pixels = (cam.width * cam.height) as usize;
+        assert!(v.received_ns >= v.swept_ns, "{v:?}");
+        if v.status == "missing" {
+            missing += 1;
+            assert_eq!(
+                v.rgb,
+                layer_checksum(&vec![0; pixels * 3]),
+                "missing is black: {v:?}"
+            );
+            assert_eq!(v.depth_px, 0, "{v:?}");
+            continue;
+        }
+        // Frame times on the pipeline clock are recording time + one offset.
+        let rec_ns = (i128::from(v.frame_ns) - i128::from(clock.start_ns)
+            + i128::from(clock.origin_ns)) as u64;
+        let rec = &recordings[v.cam];
+        let index = rec
+            .frames
+            .iter()
+            .position(|f| f.meta.time_ns == rec_ns)
+            .unwrap_or_else(|| panic!("camera {}: no fixture frame at {rec_ns} ns ({v:?})", v.cam));
+        rec.read_frame(index, &mut jpeg).unwrap();
+        let mut rgb = vec![0u8; pixels * 3];
+        camera::decode_mjpeg_into(&jpeg, &mut rgb).unwrap();
+        assert_eq!(
+            v.rgb,
+            layer_checksum(&rgb),
+            "camera {} view is not fixture frame {index}",
+            v.cam
+        );
+        matched += 1;
+    }
+    assert!(
+        matched >= n * 5,
+        "only {matched} views matched ({missing} missing, {} lines)",
+        lines.len()
+    );
+    for c in 0..n {
+        assert!(
+            views.iter().any(|v| v.cam == c && v.status != "missing"),
+            "camera {c}: no view with an image"
+        );
+    }
+    assert!(
+        views.iter().any(|v| v.depth_px > 0),
+        "no view has LiDAR depth"
+    );
+
+    // Views swept well before their scan ended (≥ 30 ms) should be out
+    // before that scan's fused frame: most of them, on a loaded machine.
+    let (mut early, mut total) = (0usize, 0usize);
+    for v in &views {
+        let Some(f) = fused
+            .iter()
+            .find(|f| f.scan_start_ns <= v.swept_ns && v.swept_ns <= f.scan_end_ns)
+        else {
+            continue;
+        };
+        if f.scan_end_ns.saturating_sub(v.swept_ns) < 30_000_000 {
+            continue;
+        }
+        total += 1;
+        if v.received_ns < f.published_ns {
+            early += 1;
+        }
+    }
+    assert!(
+        total >= 10,
+        "only {total} views swept early in a published scan"
+    );
+    assert!(
+        early * 2 >= total,
+        "only {early} of {total} early-swept views arrived before their scan's fused frame"
+    );
+}
