@@ -235,11 +235,11 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     config.heartbeat = Duration::from_millis(500);
     config.lidar_delay_ns = lidar_delay_ns(&source);
     config.stream_views = !args.no_views;
-    let mut viewer = spawn_viewer(&prefix)?;
+    let mut viewer = collect(spawn_viewer(&prefix)?)?;
     let mut view_sub = if args.no_views {
         None
     } else {
-        Some(spawn_view_subscriber(&prefix, rig.cameras.len())?)
+        Some(collect(spawn_view_subscriber(&prefix, rig.cameras.len())?)?)
     };
 
     let (tx, rx) = crossbeam_channel::bounded(1024);
@@ -412,10 +412,15 @@ fn parse_view_sub_line(line: &str) -> Option<(u64, f64)> {
     ))
 }
 
-/// Collects the viewer's lines until it has been quiet for a second after
-/// the pipeline ended, then stops it.
-fn finish_viewer(child: &mut Child) -> anyhow::Result<Vec<String>> {
-    let stdout = child.stdout.take().context("viewer stdout")?;
+/// A subscriber process whose stdout is read from the start, so a full
+/// pipe never blocks it (that would delay its receipts).
+struct Collected {
+    child: Child,
+    lines: crossbeam_channel::Receiver<String>,
+}
+
+fn collect(mut child: Child) -> anyhow::Result<Collected> {
+    let stdout = child.stdout.take().context("subscriber stdout")?;
     let (tx, rx) = crossbeam_channel::unbounded();
     std::thread::spawn(move || {
         for line in std::io::BufReader::new(stdout)
@@ -427,14 +432,19 @@ fn finish_viewer(child: &mut Child) -> anyhow::Result<Vec<String>> {
             }
         }
     });
-    let mut lines = Vec::new();
-    while let Ok(l) = rx.recv_timeout(Duration::from_secs(1)) {
+    Ok(Collected { child, lines: rx })
+}
+
+/// The lines so far, plus what comes until a second of quiet after the
+/// pipeline ended; then the subscriber is stopped (it would wait on).
+fn finish_viewer(c: &mut Collected) -> anyhow::Result<Vec<String>> {
+    let mut lines: Vec<String> = c.lines.try_iter().collect();
+    while let Ok(l) = c.lines.recv_timeout(Duration::from_secs(1)) {
         lines.push(l);
     }
-    // The viewer waits for frames that will not come.
-    let _ = child.kill();
-    let _ = child.wait();
-    lines.extend(rx.try_iter());
+    let _ = c.child.kill();
+    let _ = c.child.wait();
+    lines.extend(c.lines.try_iter());
     Ok(lines)
 }
 
