@@ -37,11 +37,19 @@ pub struct Looped {
     pub frames: u64,
 }
 
-/// The shift between copies: the whole recording's span (LiDAR and all
-/// cameras) plus one round, rounded up to a round.
-pub fn loop_period_ns(first_ns: u64, last_ns: u64) -> u64 {
-    let span = last_ns.saturating_sub(first_ns) + ROUND_NS;
-    span.div_ceil(ROUND_NS) * ROUND_NS
+/// The shift between copies: the LiDAR span plus one packet interval,
+/// rounded to whole rounds, so that (at 600 rpm and 30 fps, both whole
+/// per round) the sensor's azimuth and the cameras' frame phase carry on
+/// across the seam as if the recording went on; never shorter than the
+/// span, so capture times stay increasing.
+pub fn loop_period_ns(first_ns: u64, last_ns: u64, packet_interval_ns: u64) -> u64 {
+    let span = last_ns.saturating_sub(first_ns);
+    let rounds = ((span + packet_interval_ns) as f64 / ROUND_NS as f64).round() as u64;
+    let mut period = rounds.max(1) * ROUND_NS;
+    while period <= span {
+        period += ROUND_NS;
+    }
+    period
 }
 
 /// Adds `shift_us` to a data packet's top-of-hour timestamp, wrapping at
@@ -72,16 +80,12 @@ pub fn write_looped(src: &Path, dst: &Path, rig: &Rig, copies: u32) -> anyhow::R
             .with_context(|| format!("opening camera recording {}", dir.display()))?;
         recordings.push(rec);
     }
-    let times = packets.iter().map(|p| p.0).chain(
-        recordings
-            .iter()
-            .flat_map(|r| r.frames.iter().map(|f| f.meta.time_ns)),
-    );
-    let (first, last) = times.fold((u64::MAX, 0), |(a, b), t| (a.min(t), b.max(t)));
-    if packets.is_empty() || first > last {
+    let (Some(first), Some(last)) = (packets.first().map(|p| p.0), packets.last().map(|p| p.0))
+    else {
         anyhow::bail!("{}: no timed Velodyne data packets", pcap_in.display());
-    }
-    let period_ns = loop_period_ns(first, last);
+    };
+    let interval = (last - first) / (packets.len() as u64 - 1).max(1);
+    let period_ns = loop_period_ns(first, last, interval);
 
     std::fs::create_dir_all(dst).with_context(|| format!("creating {}", dst.display()))?;
     let rig_path = dst.join("rig.toml");
@@ -123,6 +127,11 @@ pub fn write_looped(src: &Path, dst: &Path, rig: &Rig, copies: u32) -> anyhow::R
         for copy in 0..u64::from(copies) {
             let shift = copy * period_ns;
             for i in 0..rec.frames.len() {
+                // A frame past one period would overlap the next copy.
+                let t = rec.frames[i].meta.time_ns;
+                if t >= first + period_ns || t + period_ns <= first {
+                    continue;
+                }
                 let f = rec
                     .read_frame(i, &mut bytes)
                     .with_context(|| format!("reading {} frame {i}", rec.dir.display()))?;
@@ -146,9 +155,16 @@ mod tests {
 
     #[test]
     fn period_covers_the_span_in_whole_rounds() {
-        assert_eq!(loop_period_ns(0, 2_950_000_000), 3_100_000_000);
-        assert_eq!(loop_period_ns(5, 5 + 2_900_000_000), 3_000_000_000);
-        assert!(loop_period_ns(10, 10) >= ROUND_NS);
+        // The fixture: 2.99916 s of packets 1.327 ms apart → 3 s.
+        assert_eq!(loop_period_ns(0, 2_999_162_543, 1_327_000), 3_000_000_000);
+        assert_eq!(
+            loop_period_ns(5, 5 + 2_900_000_000, 1_000_000),
+            2_900_000_000
+        );
+        // Rounding down to the span itself is not allowed.
+        assert_eq!(loop_period_ns(0, 2_940_000_000, 1_000_000), 3_000_000_000);
+        assert_eq!(loop_period_ns(0, 3_000_000_000, 0), 3_100_000_000);
+        assert!(loop_period_ns(10, 10, 0) >= ROUND_NS);
     }
 
     #[test]
@@ -179,15 +195,31 @@ mod tests {
         let looped = write_looped(src, &dst, &rig, 2).unwrap();
         let orig = Recording::open(src.join("cameras").join(&rig.cameras[0].name)).unwrap();
         let rec = Recording::open(dst.join("cameras").join(&rig.cameras[0].name)).unwrap();
-        assert_eq!(rec.frames.len(), 2 * orig.frames.len());
+        assert!(rec.frames.len() > orig.frames.len() && rec.frames.len() <= 2 * orig.frames.len());
         assert!(rec
             .frames
             .windows(2)
             .all(|w| w[0].meta.seq < w[1].meta.seq && w[0].meta.time_ns < w[1].meta.time_ns));
-        let n = orig.frames.len();
         assert_eq!(
-            rec.frames[n].meta.time_ns - rec.frames[0].meta.time_ns,
-            looped.period_ns
+            looped.period_ns, 3_000_000_000,
+            "the fixture loops seamlessly at 3 s"
+        );
+        // At 30 fps the seam keeps the frame spacing.
+        let gaps: Vec<u64> = rec
+            .frames
+            .windows(2)
+            .map(|w| w[1].meta.time_ns - w[0].meta.time_ns)
+            .collect();
+        let max = gaps.iter().max().copied().unwrap_or(0);
+        let orig_max = orig
+            .frames
+            .windows(2)
+            .map(|w| w[1].meta.time_ns - w[0].meta.time_ns)
+            .max()
+            .unwrap_or(0);
+        assert!(
+            max <= orig_max,
+            "seam gap {max} ns > the recording's own {orig_max} ns"
         );
         let d = velodyne::pcap::read_udp_file(dst.join("lidar.pcap")).unwrap();
         assert_eq!(d.len() as u64, looped.packets);
