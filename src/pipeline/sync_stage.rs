@@ -14,8 +14,8 @@ use velodyne::udp::monotonic_ns;
 
 use super::channels::DropSender;
 use super::fuse_stage::FuseJob;
-use super::sources::{FrameMsg, ScanMsg};
 use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
+use super::sources::{FrameMsg, ScanMsg};
 use super::stats::{Counter, PipelineStats, Stage};
 use crate::rig::Rig;
 use crate::roi::{Roi, DEFAULT_DEPTH_M};
