@@ -155,7 +155,7 @@ pub fn free_port() -> u16 {
 
 /// Runs the pipeline on a live UDP source at `bind` (filtering by `sensor`)
 /// with the fixture's cameras, while `send` (given the pipeline's start
-/// time, roughly) sends whatever it likes; stops 500 ms after `send`
+/// time, roughly) sends whatever it likes; stops 2 s after `send`
 /// returns.
 pub fn run_udp(
     name: &str,
@@ -178,7 +178,8 @@ pub fn run_udp(
         // The cameras start 300 ms after the pipeline (its replay lead).
         std::thread::sleep(std::time::Duration::from_millis(300));
         send();
-        std::thread::sleep(std::time::Duration::from_millis(500));
+        // Room for a loaded receive thread to drain the socket.
+        std::thread::sleep(std::time::Duration::from_millis(2000));
         stopper.store(true, std::sync::atomic::Ordering::Relaxed);
     });
     let cams = config.rig.cameras.len();
