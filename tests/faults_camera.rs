@@ -113,7 +113,9 @@ fn assert_others_fresh(o: &Outcome) {
         }
         assert!(
             *fresh > 0 && (fresh + late) as f64 >= FRESH * published as f64,
-            "camera {c}: fresh {fresh}, late {late}, missing {missing} of {published}"
+            "camera {c}: fresh {fresh}, late {late}, missing {missing} of {published} \
+             (LiDAR clock resets {})",
+            o.summary.lidar.clock_resets
         );
     }
 }
@@ -190,7 +192,9 @@ fn corrupt_jpegs_are_counted_published_as_missing_and_logged_rate_limited() {
     // (unless capture already rejected it).
     assert!(
         decode_errors + health.bad_frames >= 5,
-        "decode errors {decode_errors}, {health:?}"
+        "decode errors {decode_errors}, {health:?}, decisions {:?}, LiDAR clock resets {}",
+        o.decisions,
+        o.summary.lidar.clock_resets
     );
     // ~10 failures within one second, logged at most once a second (the
     // limiter is per log site, whichever camera failed).

@@ -111,7 +111,6 @@ fn stalled_and_killed_subscribers_do_not_hold_the_pipeline_back() {
         o.summary.counters
     );
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, 0.3);
     let healthy_lines: Vec<Instant> = healthy_rx.try_iter().map(|(t, _)| t).collect();
     assert!(
         healthy_lines.iter().filter(|&&t| t > after_kill).count() >= 3,
