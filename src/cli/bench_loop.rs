@@ -17,10 +17,6 @@ use velodyne::pcap::PcapWriter;
 
 use hydraview::rig::Rig;
 
-/// A revolution at 600 rpm: the period is a whole number of these so the
-/// scan cut falls at the same azimuth in every copy.
-const ROUND_NS: u64 = 100_000_000;
-
 /// Microseconds in an hour: the sensor's timestamp wraps there.
 const HOUR_US: u64 = 3_600_000_000;
 
@@ -37,19 +33,12 @@ pub struct Looped {
     pub frames: u64,
 }
 
-/// The shift between copies: the LiDAR span plus one packet interval,
-/// rounded to whole rounds, so that (at 600 rpm and 30 fps, both whole
-/// per round) the sensor's azimuth and the cameras' frame phase carry on
-/// across the seam as if the recording went on; never shorter than the
-/// span, so capture times stay increasing.
+/// The shift between copies: the LiDAR span plus one packet interval, so
+/// the packets (and the sensor clock) carry on across the seam as if the
+/// recording went on. A gap would stall the synchronizer at every seam; a
+/// rounder period would step the sensor clock against the capture times.
 pub fn loop_period_ns(first_ns: u64, last_ns: u64, packet_interval_ns: u64) -> u64 {
-    let span = last_ns.saturating_sub(first_ns);
-    let rounds = ((span + packet_interval_ns) as f64 / ROUND_NS as f64).round() as u64;
-    let mut period = rounds.max(1) * ROUND_NS;
-    while period <= span {
-        period += ROUND_NS;
-    }
-    period
+    last_ns.saturating_sub(first_ns) + packet_interval_ns.max(1)
 }
 
 /// Adds `shift_us` to a data packet's top-of-hour timestamp, wrapping at
@@ -154,17 +143,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn period_covers_the_span_in_whole_rounds() {
-        // The fixture: 2.99916 s of packets 1.327 ms apart → 3 s.
-        assert_eq!(loop_period_ns(0, 2_999_162_543, 1_327_000), 3_000_000_000);
-        assert_eq!(
-            loop_period_ns(5, 5 + 2_900_000_000, 1_000_000),
-            2_900_000_000
-        );
-        // Rounding down to the span itself is not allowed.
-        assert_eq!(loop_period_ns(0, 2_940_000_000, 1_000_000), 3_000_000_000);
-        assert_eq!(loop_period_ns(0, 3_000_000_000, 0), 3_100_000_000);
-        assert!(loop_period_ns(10, 10, 0) >= ROUND_NS);
+    fn period_is_the_span_plus_one_packet() {
+        assert_eq!(loop_period_ns(0, 2_999_162_543, 1_327_000), 3_000_489_543);
+        assert_eq!(loop_period_ns(5, 105, 0), 101, "never the span itself");
     }
 
     #[test]
@@ -200,10 +181,8 @@ mod tests {
             .frames
             .windows(2)
             .all(|w| w[0].meta.seq < w[1].meta.seq && w[0].meta.time_ns < w[1].meta.time_ns));
-        assert_eq!(
-            looped.period_ns, 3_000_000_000,
-            "the fixture loops seamlessly at 3 s"
-        );
+        // The fixture's packets are ~1.33 ms apart; the seam adds no gap.
+        assert!(looped.period_ns > 2_999_000_000 && looped.period_ns < 3_001_000_000);
         // At 30 fps the seam keeps the frame spacing.
         let gaps: Vec<u64> = rec
             .frames
