@@ -56,7 +56,13 @@ fn parse(line: &str) -> Option<View> {
     })
 }
 
+// Real time, as tests/demo.rs: an unoptimized build cannot decode, fuse
+// and checksum the views at 10 Hz, so it would test the drop policy.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real-time end-to-end test: run with `cargo test --release --test views`"
+)]
 fn views_reach_another_process_consistent_and_early() {
     let dir = fixture();
     let rig = Rig::load(&dir.join("rig.toml")).unwrap();
