@@ -12,6 +12,11 @@ use libfuzzer_sys::fuzz_target;
 const MAX_PIXELS: usize = 1 << 21;
 
 fuzz_target!(|data: &[u8]| {
+    // The decoder catches zune-jpeg's own panics on corrupt streams; the
+    // default (abort) hook would kill the run before that catch. A panic
+    // that escapes still reaches libfuzzer-sys's catch_unwind, which aborts.
+    static QUIET: std::sync::Once = std::sync::Once::new();
+    QUIET.call_once(|| std::panic::set_hook(Box::new(|_| {})));
     let mut negotiated = vec![0u8; 320 * 240 * 3];
     let _ = decode_frame_into(PixelFormat::Mjpeg, 320, 240, data, &mut negotiated);
 

@@ -191,7 +191,18 @@ fn decode_complete_jpeg(
             got: out.len(),
         });
     }
-    dec.decode_into(out).map_err(jpeg_error)?;
+    // zune-jpeg 0.4.21 can panic on some corrupt streams (an out-of-range
+    // slice in its post-processing, found by fuzzing): a bad camera frame
+    // must be an error, not a dead decode worker.
+    let decoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dec.decode_into(out)));
+    match decoded {
+        Ok(result) => result.map_err(jpeg_error)?,
+        Err(_) => {
+            return Err(DecodeError::Jpeg(
+                "the JPEG decoder failed on a corrupt stream".into(),
+            ))
+        }
+    }
     Ok(dims)
 }
 

@@ -123,3 +123,18 @@ fn yuyv_round_trips_known_rgb() {
     decode_frame_into(PixelFormat::Yuyv, w, h, &yuyv, &mut out2).unwrap();
     assert_eq!(out, out2);
 }
+
+/// A corrupt stream the fuzzer found that makes zune-jpeg 0.4.21 panic
+/// inside its post-processing: it must come back as an error.
+#[test]
+fn a_stream_that_panics_the_jpeg_decoder_is_an_error() {
+    let bytes = include_bytes!("data/zune_jpeg_panic.jpg");
+    let mut out = vec![0u8; 320 * 240 * 3];
+    let r = camera::decode::decode_frame_into(
+        camera::format::PixelFormat::Mjpeg,
+        320,
+        240,
+        bytes,
+        &mut out,
+    );
+    assert!(r.is_err(), "{r:?}");
