@@ -138,3 +138,4 @@ fn a_stream_that_panics_the_jpeg_decoder_is_an_error() {
         &mut out,
     );
     assert!(r.is_err(), "{r:?}");
+}
