@@ -233,7 +233,7 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     );
     config.prefix = prefix.clone();
     config.heartbeat = Duration::from_millis(500);
-    config.lidar_delay_ns = lidar_delay_ns(&source);
+    config.lidar_delay_ns = super::demo::lidar_delay_ns(&source);
     config.stream_views = !args.no_views;
     let mut viewer = collect(spawn_viewer(&prefix)?)?;
     let mut view_sub = if args.no_views {
@@ -358,18 +358,6 @@ fn recording_seconds(pcap: &Path) -> anyhow::Result<f64> {
     let span = velodyne::replay::CaptureSpan::of(d.iter().map(|d| d.ts_ns))
         .with_context(|| format!("{}: no timed packets", pcap.display()))?;
     Ok(((span.last_ns - span.first_ns) as f64 / 1e9).max(0.1))
-}
-
-/// As the demo: the simulator notes the rig's constant LiDAR delay.
-fn lidar_delay_ns(fixture: &Path) -> u64 {
-    let Ok(text) = std::fs::read_to_string(fixture.join("truth/sim.toml")) else {
-        return 0;
-    };
-    let Ok(v) = text.parse::<toml::Table>() else {
-        return 0;
-    };
-    let get = |k: &str| v.get(k).and_then(|x| x.as_integer()).unwrap_or(0).max(0) as u64;
-    get("packet_interval_ns") + get("latency_ns")
 }
 
 fn spawn_viewer(prefix: &str) -> anyhow::Result<Child> {

@@ -75,7 +75,7 @@ fn fixture_dir(arg: Option<PathBuf>) -> anyhow::Result<PathBuf> {
 
 /// The rig's constant LiDAR delay: the simulator notes it in
 /// `truth/sim.toml` (packet duration + link latency); a real rig measures it.
-fn lidar_delay_ns(fixture: &Path) -> u64 {
+pub(crate) fn lidar_delay_ns(fixture: &Path) -> u64 {
     let Ok(text) = std::fs::read_to_string(fixture.join("truth/sim.toml")) else {
         return 0;
     };
