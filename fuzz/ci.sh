@@ -15,4 +15,7 @@ fi
 ./check_unsafe.sh
 export RUSTC_BOOTSTRAP=1
 
-./run.sh all "$seconds"
+# A fixed seed on the fresh corpus seed.sh builds makes the run repeatable:
+# what CI fuzzes is a prefix of what `FUZZ_SECONDS=120 fuzz/ci.sh` fuzzed on
+# a fresh clone before it was pushed. Open-ended hunting is run.sh's job.
+./run.sh all "$seconds" -seed="${FUZZ_SEED:-1}"

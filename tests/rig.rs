@@ -283,6 +283,52 @@ fn camera_info_as_ros_writes_it() {
         .contains("equidistant"));
 }
 
+/// The CI fuzzer's find: YAML's `-.INF` read as fy = -inf, which was
+/// accepted and then written as `-inf`, which no YAML reader takes.
+#[test]
+fn camera_info_rejects_non_finite_values_and_round_trips_any_name() {
+    let base = Intrinsics::of_camera(&shipped().cameras[0]);
+    let text = camera_info::to_camera_info_yaml(&base);
+    let fy = format!("{}", base.fy);
+    for bad in ["-.INF", ".inf", ".NaN", "0", "-3"] {
+        let yaml = text.replacen(&format!(", {fy}, "), &format!(", {bad}, "), 1);
+        assert_ne!(yaml, text, "fy not found in\n{text}");
+        let msg = camera_info::from_camera_info_yaml(&yaml)
+            .expect_err(bad)
+            .to_string();
+        assert!(
+            msg.contains("camera_matrix") && msg.contains("fy"),
+            "{bad}: {msg}"
+        );
+    }
+    let k1 = format!("[{}, ", base.distortion[0]);
+    let yaml = text.replacen(&k1, "[.nan, ", 1);
+    assert!(camera_info::from_camera_info_yaml(&yaml)
+        .expect_err("nan k1")
+        .to_string()
+        .contains("distortion_coefficients"));
+    for name in [
+        "",
+        "0b1",
+        "Yes",
+        "a: b",
+        "# x",
+        "line\nbreak",
+        "tab\t\u{1}",
+        "\u{feff}bom",
+        "é",
+    ] {
+        let i = Intrinsics {
+            camera_name: name.to_string(),
+            ..base.clone()
+        };
+        let yaml = camera_info::to_camera_info_yaml(&i);
+        let back = camera_info::from_camera_info_yaml(&yaml)
+            .unwrap_or_else(|e| panic!("{name:?}: {e}\n{yaml}"));
+        assert_eq!(back.camera_name, name, "{yaml}");
+    }
+}
+
 #[test]
 fn opencv_yaml_round_trip() {
     for cam in shipped().cameras {

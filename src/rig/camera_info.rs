@@ -118,17 +118,33 @@ pub fn to_camera_info_yaml(i: &Intrinsics) -> String {
 
 /// A YAML scalar that reads back as exactly this string.
 fn yaml_string(s: &str) -> String {
-    let plain = !s.is_empty()
+    // Plain only when no YAML schema could read it as anything but a string:
+    // starts with a letter (no number, no indicator) and is no keyword.
+    let plain = s.starts_with(|c: char| c.is_ascii_alphabetic())
         && s.chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-        && s.parse::<f64>().is_err()
         && !matches!(
-            s,
-            "true" | "false" | "null" | "yes" | "no" | "on" | "off" | "~"
+            s.to_ascii_lowercase().as_str(),
+            "true" | "false" | "null" | "yes" | "no" | "on" | "off" | "y" | "n" | "nan" | "inf"
         );
     if plain {
         s.to_string()
     } else {
-        format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
+        let mut out = String::with_capacity(s.len() + 2);
+        out.push('"');
+        for c in s.chars() {
+            match c {
+                '\\' => out.push_str("\\\\"),
+                '"' => out.push_str("\\\""),
+                // YAML folds raw line breaks and forbids other control and
+                // non-printable characters in a scalar: escape them all.
+                c if c.is_control() || matches!(c, '\u{feff}' | '\u{fffe}' | '\u{ffff}') => {
+                    out.push_str(&format!("\\U{:08X}", c as u32))
+                }
+                c => out.push(c),
+            }
+        }
+        out.push('"');
+        out
     }
 }

@@ -83,7 +83,20 @@ impl Intrinsics {
                 k[6], k[7], k[8]
             )));
         }
-        Ok((k[0], k[4], k[2], k[5]))
+        let (fx, fy, cx, cy) = (k[0], k[4], k[2], k[5]);
+        // A non-finite or non-positive focal length projects nothing and
+        // cannot be written back as a number in either format.
+        for (name, f) in [("fx", fx), ("fy", fy)] {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(bad(format!("{name} = {f}: must be a finite number > 0")));
+            }
+        }
+        for (name, c) in [("cx", cx), ("cy", cy)] {
+            if !c.is_finite() {
+                return Err(bad(format!("{name} = {c}: must be finite")));
+            }
+        }
+        Ok((fx, fy, cx, cy))
     }
 
     /// Reads k1, k2, p1, p2[, k3]; four coefficients mean k3 = 0, more than
@@ -103,6 +116,9 @@ impl Intrinsics {
                 "needs k1, k2, p1, p2[, k3], got {} values",
                 d.len()
             )));
+        }
+        if let Some((i, v)) = d.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(bad(format!("coefficient {i} is {v}: must be finite")));
         }
         if let Some(extra) = d.iter().skip(5).find(|v| **v != 0.0) {
             return Err(bad(format!(
