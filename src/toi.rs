@@ -58,8 +58,13 @@ pub fn measured_crossing_ns(
     azimuth_deg: f64,
     half_window_deg: f64,
 ) -> Option<MonoNs> {
+    // A cone test first: an `atan2` for every point of a scan, six cameras
+    // per scan, was a quarter of the daemon's CPU. The cone is a little
+    // wider than the window, so the exact test below decides alone.
+    let cone = Cone::around(azimuth_deg, half_window_deg + CONE_MARGIN_DEG);
     let window: Vec<(f64, u64)> = points
         .iter()
+        .filter(|p| cone.may_contain(p.x, p.y))
         .filter_map(|p| {
             let d = wrap_deg(f64::from(p.frame_azimuth_deg()) - azimuth_deg);
             (d.abs() <= half_window_deg && p.x.is_finite() && p.y.is_finite())
@@ -90,6 +95,40 @@ pub fn measured_crossing_ns(
     // must not extrapolate outside the times actually seen.
     let span = window.iter().map(|w| w.1 - t0).max()? as f64;
     Some(t0 + at_zero.clamp(0.0, span).round() as u64)
+}
+
+/// Slack of the cone prefilter over the window, degrees: far above the
+/// rounding of `f32` coordinates and `atan2`.
+const CONE_MARGIN_DEG: f64 = 0.01;
+
+/// The directions within a half-angle of an azimuth, tested without `atan2`.
+struct Cone {
+    ux: f64,
+    uy: f64,
+    /// tan of the half-angle; None when the cone is a half-plane or wider
+    /// (then every point may be inside).
+    tan_half: Option<f64>,
+}
+
+impl Cone {
+    fn around(azimuth_deg: f64, half_deg: f64) -> Cone {
+        let (uy, ux) = azimuth_deg.to_radians().sin_cos();
+        let tan_half = (half_deg < 89.0).then(|| half_deg.to_radians().tan());
+        Cone { ux, uy, tan_half }
+    }
+
+    /// False only for a point certainly outside the cone.
+    fn may_contain(&self, x: f32, y: f32) -> bool {
+        let Some(t) = self.tan_half else {
+            return true;
+        };
+        let (x, y) = (f64::from(x), f64::from(y));
+        let along = x * self.ux + y * self.uy;
+        let across = self.ux * y - self.uy * x;
+        // NaN coordinates fail both comparisons and are dropped, as the
+        // exact test drops them.
+        along > 0.0 && across.abs() <= along * t
+    }
 }
 
 /// Measured TOI relative to the scan start: [`measured_crossing_ns`] of
@@ -187,5 +226,47 @@ mod tests {
             .collect();
         assert_eq!(measured_crossing_ns(&pts, 0.0, 0.5), None);
         assert!(measured_crossing_ns(&pts, 90.0, 0.5).is_some());
+    }
+
+    /// The cone prefilter keeps exactly the points the `atan2` window keeps,
+    /// on points scattered at every azimuth, range and near the window's
+    /// edges (including across ±180°).
+    #[test]
+    fn cone_prefilter_keeps_what_the_exact_window_keeps() {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for centre in [0.0, 0.3, 45.0, 179.8, -179.9, 180.0, -90.0] {
+            for half in [0.5, 2.0, 30.0, 120.0] {
+                let cone = Cone::around(centre, half + CONE_MARGIN_DEG);
+                for _ in 0..20_000 {
+                    // Half the points just around the window's edges.
+                    let az = if next() < 0.5 {
+                        centre + (next() - 0.5) * 720.0
+                    } else {
+                        let edge = if next() < 0.5 { half } else { -half };
+                        centre + edge + (next() - 0.5) * 0.02
+                    };
+                    let r = 0.1 + next() * 200.0;
+                    let a = az.to_radians();
+                    let p = Point {
+                        x: (r * a.cos()) as f32,
+                        y: (r * a.sin()) as f32,
+                        ..Point::default()
+                    };
+                    let exact = wrap_deg(f64::from(p.frame_azimuth_deg()) - centre).abs() <= half;
+                    assert!(
+                        !exact || cone.may_contain(p.x, p.y),
+                        "centre {centre} half {half}: ({}, {}) in the window, not in the cone",
+                        p.x,
+                        p.y
+                    );
+                }
+            }
+        }
     }
 }

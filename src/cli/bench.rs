@@ -89,6 +89,19 @@ struct Figures {
     views_published: u64,
     publish_p50_ms: f64,
     publish_p99_ms: f64,
+    /// Scan end → every camera decided (waiting for frames), p50/p99 ms.
+    wait_p50_ms: f64,
+    wait_p99_ms: f64,
+    /// Every camera decided → subscriber receipt (the daemon's own part:
+    /// decode, fusion, send, wake-up), p50/p99/max ms.
+    own_p50_ms: f64,
+    own_p99_ms: f64,
+    own_max_ms: f64,
+    /// The pipeline's per-stage histograms over the whole run.
+    stages: Vec<(
+        hydraview::pipeline::Stage,
+        hydraview::pipeline::LatencySummary,
+    )>,
     cpu_pct: f64,
     cpu_sources_pct: f64,
     window_s: f64,
@@ -253,6 +266,8 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     let mut window: Option<(CpuSample, ThreadTimes)> = None;
     let mut last: Option<(CpuSample, ThreadTimes)> = None;
     let mut publish_ms = Vec::new();
+    // scan seq → ns from scan end to every camera decided.
+    let mut waited_ns = std::collections::HashMap::new();
     let mut first_measured_seq = None;
     for ev in rx.iter() {
         if let PipelineEvent::Published(f) = ev {
@@ -263,6 +278,7 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
             }
             if published > args.warmup {
                 publish_ms.push(f.published_ns.saturating_sub(f.scan_end_ns) as f64 / 1e6);
+                waited_ns.insert(f.scan_seq, f.decided_ns.saturating_sub(f.scan_end_ns));
                 last = Some((CpuSample::now()?, ThreadTimes::now()));
             }
         }
@@ -284,12 +300,21 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         );
     };
     let first = first_measured_seq.unwrap_or(0);
-    let mut sub_ms: Vec<f64> = lines
+    let received: Vec<(u64, f64)> = lines
         .iter()
         .filter_map(|l| parse_view_line(l))
         .filter(|(scan, _)| *scan >= first)
-        .map(|(_, ms)| ms)
         .collect();
+    let mut sub_ms: Vec<f64> = received.iter().map(|(_, ms)| *ms).collect();
+    let mut wait_ms: Vec<f64> = Vec::new();
+    let mut own_ms: Vec<f64> = Vec::new();
+    for (scan, ms) in &received {
+        if let Some(w) = waited_ns.get(scan) {
+            let w = *w as f64 / 1e6;
+            wait_ms.push(w);
+            own_ms.push(ms - w);
+        }
+    }
     if sub_ms.len() < args.scans {
         anyhow::bail!(
             "the subscriber received {} measured frames, fewer than --scans {} ({} published)",
@@ -339,6 +364,12 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         views_published: summary.counters.views_published,
         publish_p50_ms: percentile(&mut publish_sorted, 50.0),
         publish_p99_ms: percentile(&mut publish_sorted, 99.0),
+        wait_p50_ms: percentile(&mut wait_ms, 50.0),
+        wait_p99_ms: percentile(&mut wait_ms, 99.0),
+        own_p50_ms: percentile(&mut own_ms, 50.0),
+        own_p99_ms: percentile(&mut own_ms, 99.0),
+        own_max_ms: percentile(&mut own_ms, 100.0),
+        stages: summary.stages.clone(),
         cpu_pct: 100.0 * c1.cpu_ns.saturating_sub(c0.cpu_ns) as f64 / wall,
         cpu_sources_pct: 100.0 * src_cpu as f64 / wall,
         window_s: wall / 1e9,
@@ -461,6 +492,19 @@ fn table(f: &Figures) -> String {
         "p99 ≤ 8 ms (paper: 40 ms per cycle)",
     );
     s += &row(
+        "… of which scan end → last camera decided (waiting for frames to arrive), p50 / p99",
+        format!("{:.2} / {:.2} ms", f.wait_p50_ms, f.wait_p99_ms),
+        "",
+    );
+    s += &row(
+        "… and last camera decided → subscriber (decode, fusion, send: the daemon's own), p50 / p99 / max",
+        format!(
+            "{:.2} / {:.2} / {:.2} ms",
+            f.own_p50_ms, f.own_p99_ms, f.own_max_ms
+        ),
+        "",
+    );
+    s += &row(
         "sector swept → camera view at a subscriber (other process), p50 / p99 / max",
         if f.views_measured == 0 {
             format!("none received ({} published)", f.views_published)
@@ -500,6 +544,22 @@ fn table(f: &Figures) -> String {
         format!("{:.1} MB", f.shm_mb),
         "bounded",
     );
+    for (stage, l) in &f.stages {
+        s += &row(
+            &format!(
+                "daemon stage `{}`, p50 / p99 / max (whole run)",
+                stage.name()
+            ),
+            format!(
+                "{:.2} / {:.2} / {:.2} ms (n = {})",
+                l.p50_ns as f64 / 1e6,
+                l.p99_ns as f64 / 1e6,
+                l.max_ns as f64 / 1e6,
+                l.count
+            ),
+            "",
+        );
+    }
     s += &row(
         "published / received / scans dropped / jobs dropped",
         format!(

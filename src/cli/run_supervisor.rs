@@ -505,6 +505,7 @@ mod tests {
             scan_seq: seq,
             scan_start_ns: 900_000_000,
             scan_end_ns: 1_000_000_000,
+            decided_ns: 1_000_000_000,
             decisions,
             published_ns: 1_000_000_000 + latency_ns,
             subscribers: 1,

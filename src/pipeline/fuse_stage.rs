@@ -33,6 +33,8 @@ use crate::transport::{FusedPublisher, PointsPublisher, TransportError};
 pub(super) struct FuseJob {
     pub scan: Scan,
     pub decisions: Vec<SyncDecision>,
+    /// When the synchronizer had decided every camera (monotonic ns).
+    pub decided_ns: u64,
 }
 
 /// Per-camera fixed inputs.
@@ -181,6 +183,7 @@ impl FuseStage {
                 scan_seq: scan.seq,
                 scan_start_ns: scan.start_ns,
                 scan_end_ns: scan.end_ns,
+                decided_ns: job.decided_ns,
                 decisions,
                 published_ns,
                 subscribers,

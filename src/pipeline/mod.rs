@@ -222,6 +222,10 @@ pub struct PublishedFrame {
     pub scan_start_ns: u64,
     /// Last point's time.
     pub scan_end_ns: u64,
+    /// When the synchronizer had decided every camera: from here on the
+    /// latency is the daemon's own (decode, fusion, send); before it, the
+    /// scan waited for the cameras' frames to arrive.
+    pub decided_ns: u64,
     /// Per camera (clockwise), the synchronizer's decision.
     pub decisions: Vec<SyncDecision>,
     /// Monotonic time just after the send.

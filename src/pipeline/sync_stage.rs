@@ -133,6 +133,7 @@ impl SyncStage {
             let _ = self.jobs.send(FuseJob {
                 scan,
                 decisions: result.decisions,
+                decided_ns: now,
             });
         }
     }
