@@ -11,13 +11,14 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use hydraview::config::{
     CameraInput, DaemonConfig, LidarInput, Pace, RigSource, SyncThreshold, Workers,
-    DEFAULT_CONFIG_PATH, DEFAULT_RECV_BUFFER_BYTES,
+    DEFAULT_CONFIG_PATH,
 };
 use hydraview::notify::{watchdog_interval_from_env, Notifier, NotifyState};
 use hydraview::pipeline::{
     self, CameraSource, LidarSource, PipelineConfig, PipelineEvent, ReplayRate, Summary,
 };
 use hydraview::sync::{SyncConfig, ThresholdMode};
+use hydraview::transport::Qos;
 
 use super::run_supervisor::{Action, Supervisor, SupervisorConfig};
 
@@ -79,13 +80,14 @@ fn describe(c: &DaemonConfig) -> String {
     let names: Vec<&str> = c.rig.cameras.iter().map(|c| c.name.as_str()).collect();
     format!(
         "config {}: rig {rig} ({} {} rpm; cameras {}); lidar {lidar}; cameras {cameras}; \
-         services {}/…; max {} subscribers",
+         services {}/…; max {} subscribers ({} per view)",
         c.path.display(),
         c.rig.lidar.model,
         c.rig.lidar.rpm,
         names.join(", "),
         c.transport.prefix,
         c.transport.max_subscribers,
+        c.transport.max_view_subscribers,
     )
 }
 
@@ -98,15 +100,25 @@ fn rate(p: Pace) -> ReplayRate {
 
 /// The pipeline's settings from the daemon's.
 pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> PipelineConfig {
-    let lidar = match &c.lidar {
-        LidarInput::Udp { bind, sensor, .. } => LidarSource::Udp {
-            bind: *bind,
-            sensor: *sensor,
-        },
-        LidarInput::Pcap { path, pace } => LidarSource::Pcap {
-            path: path.clone(),
-            rate: rate(*pace),
-        },
+    let (lidar, recv_buffer_bytes) = match &c.lidar {
+        LidarInput::Udp {
+            bind,
+            sensor,
+            recv_buffer_bytes,
+        } => (
+            LidarSource::Udp {
+                bind: *bind,
+                sensor: *sensor,
+            },
+            Some(*recv_buffer_bytes),
+        ),
+        LidarInput::Pcap { path, pace } => (
+            LidarSource::Pcap {
+                path: path.clone(),
+                rate: rate(*pace),
+            },
+            None,
+        ),
     };
     let cameras = match &c.cameras {
         CameraInput::V4l2 => CameraSource::V4l2,
@@ -117,6 +129,16 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
     };
     let mut p = PipelineConfig::new(c.rig.clone(), lidar, cameras);
     p.prefix = c.transport.prefix.clone();
+    // A replay's loopback socket keeps the pipeline's default buffer: the
+    // config rejects `recv_buffer_bytes` with `source = "pcap"`.
+    if let Some(bytes) = recv_buffer_bytes {
+        p.recv_buffer_bytes = bytes;
+    }
+    // One `max_subscribers` for fused and points, as the config file says
+    // ("per service"); the views have their own, smaller budget.
+    p.fused_qos = Qos::FRAMES.with_max_subscribers(c.transport.max_subscribers);
+    p.points_qos = Qos::POINTS.with_max_subscribers(c.transport.max_subscribers);
+    p.view_qos = Qos::VIEWS.with_max_subscribers(c.transport.max_view_subscribers);
     p.record = c.record_dir.clone();
     p.sync = SyncConfig {
         threshold: match c.sync {
@@ -138,21 +160,14 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
 
 /// Settings the pipeline does not take yet; said once at start so that an
 /// operator does not believe they apply.
-fn warn_unapplied(c: &DaemonConfig) {
-    if let LidarInput::Udp {
-        recv_buffer_bytes, ..
-    } = &c.lidar
-    {
-        if *recv_buffer_bytes != DEFAULT_RECV_BUFFER_BYTES {
-            tracing::warn!(
-                "lidar_input.recv_buffer_bytes = {recv_buffer_bytes}: not passed to the pipeline yet"
-            );
-        }
-    }
-    if c.transport.max_subscribers != 4 {
+fn warn_unapplied(p: &PipelineConfig) {
+    // The view stage creates its publishers with `Qos::VIEWS` and does not
+    // read `PipelineConfig::view_qos` yet.
+    if p.stream_views && p.view_qos != Qos::VIEWS {
         tracing::warn!(
-            "transport.max_subscribers = {}: not passed to the pipeline yet (it uses its default)",
-            c.transport.max_subscribers
+            "transport.max_view_subscribers = {}: not applied yet, the views keep {}",
+            p.view_qos.max_subscribers,
+            Qos::VIEWS.max_subscribers
         );
     }
 }
@@ -172,8 +187,8 @@ async fn daemon(
     if let Some(w) = watchdog {
         tracing::info!("systemd watchdog: {:.1}s", w.as_secs_f64());
     }
-    warn_unapplied(&config);
     let pipeline_config = pipeline_config(&config, watchdog);
+    warn_unapplied(&pipeline_config);
 
     let start = Instant::now();
     let (events_tx, events_rx) = crossbeam_channel::bounded::<PipelineEvent>(256);
@@ -307,5 +322,69 @@ fn log_final(s: &Summary) {
     );
     for (stage, lat) in &s.stages {
         tracing::info!(target: "hydraview::summary", "stage {}: {lat}", stage.name());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    /// A daemon config in the repository's `config/`, next to the shipped
+    /// rig.
+    fn daemon_config(text: &str) -> DaemonConfig {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/test-run.toml");
+        DaemonConfig::from_toml_str(&format!("rig = \"rig.toml\"\n{text}"), &path)
+            .expect("config parses")
+    }
+
+    #[test]
+    fn transport_and_socket_settings_reach_the_pipeline() {
+        let c = daemon_config(
+            "[lidar_input]\nrecv_buffer_bytes = 1048576\n\
+             [transport]\nprefix = \"car7\"\nmax_subscribers = 2\nmax_view_subscribers = 3\n",
+        );
+        let p = pipeline_config(&c, None);
+        assert_eq!(p.recv_buffer_bytes, 1 << 20);
+        assert_eq!(p.prefix, "car7");
+        assert_eq!(p.fused_qos.max_subscribers, 2);
+        assert_eq!(p.points_qos.max_subscribers, 2);
+        assert_eq!(p.view_qos.max_subscribers, 3);
+        // The rest of each service's QoS is its preset's.
+        assert_eq!(p.fused_qos, Qos::FRAMES.with_max_subscribers(2));
+        assert_eq!(p.points_qos, Qos::POINTS.with_max_subscribers(2));
+        assert_eq!(p.view_qos, Qos::VIEWS.with_max_subscribers(3));
+        assert_eq!(p.fused_qos.samples(), 2 * 2 + 1);
+    }
+
+    #[test]
+    fn defaults_are_the_pipelines_own() {
+        let c = daemon_config("");
+        let p = pipeline_config(&c, None);
+        let d = PipelineConfig::new(p.rig.clone(), p.lidar.clone(), p.cameras.clone());
+        assert_eq!(p.recv_buffer_bytes, d.recv_buffer_bytes);
+        assert_eq!(p.fused_qos, d.fused_qos);
+        assert_eq!(p.view_qos, d.view_qos);
+        // `points` follows the daemon's per-service `max_subscribers` (4),
+        // not the library's roomier preset.
+        assert_eq!(
+            p.points_qos,
+            Qos::POINTS.with_max_subscribers(c.transport.max_subscribers)
+        );
+    }
+
+    #[test]
+    fn other_daemon_settings_reach_the_pipeline() {
+        let c = daemon_config(
+            "[sync]\nthreshold = \"fixed\"\nthreshold_ms = 12.5\nlidar_delay_ms = 1.5\n\
+             [pipeline]\nworkers = 3\n[record]\ndir = \"/tmp/hv-rec\"\n",
+        );
+        let p = pipeline_config(&c, Some(Duration::from_secs(2)));
+        assert_eq!(p.sync.threshold, ThresholdMode::FixedNs(12_500_000));
+        assert_eq!(p.lidar_delay_ns, 1_500_000);
+        assert_eq!(p.workers, 3);
+        assert_eq!(p.record, Some(PathBuf::from("/tmp/hv-rec")));
+        // A quarter of the watchdog period.
+        assert_eq!(p.heartbeat, Duration::from_millis(500));
     }
 }

@@ -12,7 +12,8 @@ use serde::Deserialize;
 
 use super::{
     CameraInput, ConfigError, DaemonConfig, LidarInput, Pace, RigSource, SyncThreshold,
-    TransportConfig, WatchdogConfig, Workers, DEFAULT_RECV_BUFFER_BYTES, VELODYNE_DATA_PORT,
+    TransportConfig, WatchdogConfig, Workers, DEFAULT_MAX_SUBSCRIBERS,
+    DEFAULT_MAX_VIEW_SUBSCRIBERS, DEFAULT_RECV_BUFFER_BYTES, VELODYNE_DATA_PORT,
 };
 use crate::rig::Rig;
 
@@ -65,6 +66,7 @@ struct CameraInputSection {
 struct TransportSection {
     prefix: Option<String>,
     max_subscribers: Option<i64>,
+    max_view_subscribers: Option<i64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -492,21 +494,30 @@ fn transport(ctx: &Ctx, s: TransportSection) -> Result<TransportConfig, ConfigEr
     if let Some(reason) = reason {
         return Err(ctx.err("transport.prefix", reason));
     }
-    let max_subscribers = match s.max_subscribers {
-        None => 4,
-        Some(n) if (1..=MAX_SUBSCRIBERS).contains(&n) => n as usize,
-        Some(n) => {
-            return Err(ctx.err(
-                "transport.max_subscribers",
-                format!(
+    let subscribers = |field: &str, v: Option<i64>, default: usize| match v {
+        None => Ok(default),
+        Some(n) if (1..=MAX_SUBSCRIBERS).contains(&n) => Ok(n as usize),
+        Some(n) => Err(ctx.err(
+            field,
+            format!(
                 "must be in 1..={MAX_SUBSCRIBERS} (each one preallocates shared memory), got {n}"
             ),
-            ))
-        }
+        )),
     };
+    let max_subscribers = subscribers(
+        "transport.max_subscribers",
+        s.max_subscribers,
+        DEFAULT_MAX_SUBSCRIBERS,
+    )?;
+    let max_view_subscribers = subscribers(
+        "transport.max_view_subscribers",
+        s.max_view_subscribers,
+        DEFAULT_MAX_VIEW_SUBSCRIBERS,
+    )?;
     Ok(TransportConfig {
         prefix,
         max_subscribers,
+        max_view_subscribers,
     })
 }
 

@@ -31,6 +31,14 @@ pub const VELODYNE_DATA_PORT: u16 = 2368;
 /// ride out a stalled consumer without loss.
 pub const DEFAULT_RECV_BUFFER_BYTES: usize = 8 << 20;
 
+/// Default `transport.max_subscribers`: the `fused` service's own default
+/// ([`crate::transport::Qos::FRAMES`]).
+pub const DEFAULT_MAX_SUBSCRIBERS: usize = crate::transport::Qos::FRAMES.max_subscribers;
+
+/// Default `transport.max_view_subscribers`: the per-camera views' own
+/// default ([`crate::transport::Qos::VIEWS`]).
+pub const DEFAULT_MAX_VIEW_SUBSCRIBERS: usize = crate::transport::Qos::VIEWS.max_subscribers;
+
 /// A checked daemon configuration.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DaemonConfig {
@@ -121,8 +129,12 @@ pub enum CameraInput {
 pub struct TransportConfig {
     /// Service name prefix: services are `<prefix>/fused`, `<prefix>/points`, ….
     pub prefix: String,
-    /// Most subscribers per service; sizes the preallocated shared memory.
+    /// Most subscribers of `<prefix>/fused` and of `<prefix>/points`; sizes
+    /// their preallocated shared memory.
     pub max_subscribers: usize,
+    /// Most subscribers of each `<prefix>/view/<i>` (six services, so kept
+    /// apart and smaller by default).
+    pub max_view_subscribers: usize,
 }
 
 /// The `[sync]` threshold.

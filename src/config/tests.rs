@@ -48,6 +48,10 @@ fn shipped_config_parses_and_validates() {
     assert_eq!(c.cameras, CameraInput::V4l2);
     assert_eq!(c.transport.prefix, "hydraview");
     assert_eq!(c.transport.max_subscribers, 4);
+    assert_eq!(
+        c.transport.max_view_subscribers,
+        crate::transport::Qos::VIEWS.max_subscribers
+    );
     assert_eq!(c.sync, SyncThreshold::Auto);
     assert_eq!(c.workers, Workers::Auto);
     assert_eq!(c.record_dir, None);
@@ -276,19 +280,25 @@ fn transport_errors() {
             "transport.max_subscribers",
             "1000",
         ),
+        (
+            "[transport]\nmax_view_subscribers = 0",
+            "transport.max_view_subscribers",
+            "1..=32",
+        ),
     ];
     for (text, field, has) in cases {
         assert_field(&format!("{RIG}{text}"), field, has);
     }
     let c = parse(&format!(
-        "{RIG}[transport]\nprefix = \"car-7/hv_2\"\nmax_subscribers = 2"
+        "{RIG}[transport]\nprefix = \"car-7/hv_2\"\nmax_subscribers = 2\nmax_view_subscribers = 3"
     ))
     .unwrap();
     assert_eq!(
         c.transport,
         TransportConfig {
             prefix: "car-7/hv_2".into(),
-            max_subscribers: 2
+            max_subscribers: 2,
+            max_view_subscribers: 3,
         }
     );
 }

@@ -135,6 +135,14 @@ pub struct PipelineConfig {
     /// the sweep has left its sector and its frame is there (streaming
     /// synchronization), beside the whole-scan fused frame.
     pub stream_views: bool,
+    /// `SO_RCVBUF` asked for the LiDAR socket (live or replay), bytes.
+    pub recv_buffer_bytes: usize,
+    /// Limits (and so shared memory) of `<prefix>/fused`.
+    pub fused_qos: crate::transport::Qos,
+    /// Limits of `<prefix>/points`.
+    pub points_qos: crate::transport::Qos,
+    /// Limits of each `<prefix>/view/<i>`.
+    pub view_qos: crate::transport::Qos,
 }
 
 impl PipelineConfig {
@@ -154,6 +162,10 @@ impl PipelineConfig {
             heartbeat: Duration::from_secs(1),
             queue: 2,
             stream_views: true,
+            recv_buffer_bytes: velodyne::udp::DEFAULT_RECV_BUFFER,
+            fused_qos: crate::transport::Qos::FRAMES,
+            points_qos: crate::transport::Qos::POINTS,
+            view_qos: crate::transport::Qos::VIEWS,
         }
     }
 

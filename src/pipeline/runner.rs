@@ -86,12 +86,14 @@ pub(super) async fn start(
     let publisher = FusedPublisher::builder()
         .prefix(&config.prefix)
         .cameras(&layout)
+        .qos(config.fused_qos)
         .node_name(&format!("{node}-fused"))
         .create()?;
     let points = if config.publish_points {
         Some(
             PointsPublisher::builder()
                 .prefix(&config.prefix)
+                .qos(config.points_qos)
                 .node_name(&format!("{node}-points"))
                 .create()?,
         )
@@ -112,7 +114,8 @@ pub(super) async fn start(
             Some(sources::read_capture(path)?),
         ),
     };
-    let receiver = sources::bind_receiver(bind, sensor)?;
+    let receiver =
+        sources::bind_receiver(bind, sensor, config.recv_buffer_bytes, capture.is_none())?;
     let replay_start = started_ns + REPLAY_LEAD.as_nanos() as u64;
     let clock = capture.as_ref().map(|c| ReplayClock {
         origin_ns: c.span.first_ns,

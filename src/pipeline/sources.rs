@@ -166,21 +166,42 @@ pub(super) fn spawn<F: FnOnce() + Send + 'static>(
         })
 }
 
-/// Binds the LiDAR receiver; with `sensor`, packets from any other
-/// address are dropped (and counted) before they are parsed.
+/// Binds the LiDAR receiver asking for a `recv_buffer` bytes socket
+/// buffer; with `sensor`, packets from any other address are dropped (and
+/// counted) before they are parsed. A kernel that grants less than asked
+/// (`net.core.rmem_max`, no `CAP_NET_ADMIN`) is logged, as a warning for
+/// a live sensor (`live`): that buffer is what rides out a stalled reader.
+/// A replay over loopback is paced by this process, so only at debug.
 pub(super) fn bind_receiver(
     bind: SocketAddr,
     sensor: Option<IpAddr>,
+    recv_buffer: usize,
+    live: bool,
 ) -> Result<Receiver, PipelineError> {
-    Receiver::builder()
+    let receiver = Receiver::builder()
         .bind(bind)
         .source_filter(sensor)
+        .recv_buffer(recv_buffer)
         .read_timeout(Some(Duration::from_millis(50)))
         .build()
         .map_err(|e| PipelineError::Lidar {
             source_desc: format!("UDP {bind}"),
             reason: e.to_string(),
-        })
+        })?;
+    // Linux reports twice what was granted (half pays its bookkeeping), so
+    // half of it is what the request is compared with.
+    let granted = receiver.recv_buffer() / 2;
+    if granted < recv_buffer {
+        if live {
+            tracing::warn!(
+                "LiDAR socket {bind}: asked for a {recv_buffer}-byte receive buffer, the kernel \
+                 granted {granted}; raise net.core.rmem_max (or give the daemon CAP_NET_ADMIN)"
+            );
+        } else {
+            tracing::debug!("LiDAR replay socket: receive buffer {granted} of {recv_buffer} bytes");
+        }
+    }
+    Ok(receiver)
 }
 
 /// Everything the LiDAR thread owns.

@@ -343,6 +343,11 @@ impl PointsPublisher {
         self.channel.max_len
     }
 
+    /// The QoS the service was opened with.
+    pub fn qos(&self) -> Qos {
+        self.channel.qos
+    }
+
     /// The service name.
     pub fn service_name(&self) -> &str {
         &self.channel.service_name
@@ -417,7 +422,7 @@ impl ViewPublisherBuilder {
         self
     }
 
-    /// Limits of the service (default [`Qos::FRAMES`]).
+    /// Limits of the service (default [`Qos::VIEWS`]).
     pub fn qos(mut self, qos: Qos) -> Self {
         self.qos = qos;
         self
@@ -479,7 +484,7 @@ impl ViewPublisher {
             prefix: DEFAULT_PREFIX.to_owned(),
             layout: None,
             camera: 0,
-            qos: Qos::FRAMES,
+            qos: Qos::VIEWS,
             node: NodeOptions::named(""),
         }
     }
@@ -513,6 +518,11 @@ impl ViewPublisher {
     /// The camera's block as a one-camera layout.
     pub fn layout(&self) -> &FusedLayout {
         &self.layout
+    }
+
+    /// The QoS the service was opened with.
+    pub fn qos(&self) -> Qos {
+        self.channel.qos
     }
 
     /// The service name.

@@ -28,9 +28,26 @@ pub struct Qos {
 }
 
 impl Qos {
-    /// Defaults for the large `fused` and per-camera view services.
+    /// Defaults for the large `fused` service (a whole revolution of every
+    /// camera's layers per sample): 4 subscribers × (1 buffered + 1 held)
+    /// + 1 loan = 9 samples.
     pub const FRAMES: Qos = Qos {
         max_subscribers: 4,
+        subscriber_buffer: 1,
+        subscriber_borrowed: 1,
+        history: 0,
+        max_loans: 1,
+        max_nodes: 8,
+    };
+
+    /// Defaults for each per-camera `view/<i>` service. Six of them exist,
+    /// so their bill is six times a sample count; views are read by the
+    /// low-latency consumers (one perception process, maybe one monitor),
+    /// so 2 subscribers × (1 buffered + 1 held) + 1 loan = 5 samples, not
+    /// the 9 of [`Qos::FRAMES`]: at 640×480 with every layer (13 B/pixel)
+    /// that is 6 × 5 × 3.99 MB ≈ 120 MB instead of ≈ 216 MB.
+    pub const VIEWS: Qos = Qos {
+        max_subscribers: 2,
         subscriber_buffer: 1,
         subscriber_borrowed: 1,
         history: 0,
@@ -48,6 +65,20 @@ impl Qos {
         max_loans: 1,
         max_nodes: 16,
     };
+
+    /// This QoS with room for `n` subscribers (at least 1). The node limit
+    /// keeps the headroom the preset has over its subscribers (the
+    /// publisher's node and a restarted one), so that every subscriber
+    /// process can still open the service.
+    pub fn with_max_subscribers(self, n: usize) -> Qos {
+        let n = n.max(1);
+        let spare = self.max_nodes.saturating_sub(self.max_subscribers).max(2);
+        Qos {
+            max_subscribers: n,
+            max_nodes: n + spare,
+            ..self
+        }
+    }
 
     /// Samples preallocated per publisher (iceoryx2's worst case, with
     /// zero counts raised to the 1 iceoryx2 enforces).
@@ -92,6 +123,60 @@ mod tests {
             max_nodes: 4,
         };
         assert_eq!(q.samples(), 3 * 3 + 2 + 2);
+    }
+
+    #[test]
+    fn max_subscribers_sizes_samples_and_nodes() {
+        let q = Qos::FRAMES.with_max_subscribers(2);
+        assert_eq!(q.samples(), 2 * 2 + 1);
+        // Headroom over the subscribers is kept: FRAMES has 8 nodes for 4.
+        assert_eq!(q.max_nodes, 2 + 4);
+        let q = Qos::POINTS.with_max_subscribers(32);
+        assert_eq!(q.samples(), 32 * 2 + 1);
+        assert_eq!(q.max_nodes, 32 + 8);
+        // 0 would leave iceoryx2 to raise it to 1 behind our back.
+        assert_eq!(Qos::VIEWS.with_max_subscribers(0).max_subscribers, 1);
+        // Nothing else changes.
+        let q = Qos::VIEWS.with_max_subscribers(3);
+        assert_eq!(
+            (
+                q.subscriber_buffer,
+                q.subscriber_borrowed,
+                q.history,
+                q.max_loans
+            ),
+            (1, 1, 0, 1)
+        );
+    }
+
+    /// The figures docs/wire-format.md and the `Qos::VIEWS` doc state, for
+    /// the six views of the shipped rig with every layer.
+    #[test]
+    fn view_budget_at_qvga_and_vga() {
+        let view_header = std::mem::size_of::<crate::transport::ViewHeader>();
+        let bytes = |w: u32, h: u32, qos: Qos| {
+            let layout = crate::fusion::FusedLayout::new(&[(w, h)], &crate::fusion::LayerKind::ALL)
+                .expect("layout");
+            6 * qos.shared_memory_bytes(layout.total_size(), view_header)
+        };
+        assert_eq!(Qos::VIEWS.samples(), 5);
+        let (qvga, vga) = (bytes(320, 240, Qos::VIEWS), bytes(640, 480, Qos::VIEWS));
+        let (qvga_frames, vga_frames) =
+            (bytes(320, 240, Qos::FRAMES), bytes(640, 480, Qos::FRAMES));
+        println!(
+            "six views: 320x240 {qvga} B (FRAMES {qvga_frames} B), 640x480 {vga} B (FRAMES {vga_frames} B)"
+        );
+        // 13 B/pixel, 5 samples, each padded to 64 B with its header chunk.
+        let chunk = |w: u64, h: u64| {
+            (w * h * 13).div_ceil(64) * 64 + (64 + view_header as u64).div_ceil(64) * 64
+        };
+        assert_eq!(vga, 6 * 5 * chunk(640, 480));
+        assert_eq!(qvga, 6 * 5 * chunk(320, 240));
+        assert!(
+            vga < 121_000_000 && vga_frames > 215_000_000,
+            "{vga} {vga_frames}"
+        );
+        assert!(qvga < 31_000_000, "{qvga}");
     }
 
     #[test]
