@@ -62,6 +62,12 @@ struct Scenario {
     burst_every_s: Option<f64>,
     /// (host seconds from start, event)
     events: Vec<(f64, DeviceEvent)>,
+    /// Host stalls of the sender: (host seconds from start, seconds). The
+    /// packets due meanwhile go out when it ends, as fast as `catch_up`
+    /// allows, until the sender is back on schedule.
+    stalls: Vec<(f64, f64)>,
+    /// Rate, in packets per packet period, at which a stalled sender catches up.
+    catch_up: f64,
 }
 
 impl Scenario {
@@ -74,6 +80,8 @@ impl Scenario {
             start_device_ns: 1_234_567_890_123.0,
             burst_every_s: None,
             events: Vec::new(),
+            stalls: Vec::new(),
+            catch_up: 10.0,
         }
     }
 }
@@ -88,6 +96,8 @@ struct Packet {
     device_fraction_ns: f64,
     /// Device clock rate (device ns per host ns) when it was stamped.
     rate: f64,
+    /// Host time at which the sender sent it (later than `host_ns` after a stall).
+    sent_ns: f64,
     arrival_ns: u64,
     /// Host seconds since the start.
     since_start_s: f64,
@@ -104,6 +114,7 @@ fn simulate(s: &Scenario) -> Vec<Packet> {
     let count = (s.duration_s * 1e9 / PACKET_PERIOD_NS) as usize;
     let mut burst_left = 0usize;
     let mut next_burst_s = 3.0;
+    let mut last_sent = f64::NEG_INFINITY;
     let mut packets = Vec::with_capacity(count);
     for k in 0..count {
         let host_ns = host_start + k as f64 * PACKET_PERIOD_NS;
@@ -135,12 +146,23 @@ fn simulate(s: &Scenario) -> Vec<Packet> {
             latency += rng.uniform(5_000_000.0, 20_000_000.0);
             burst_left -= 1;
         }
+        // The sender sends on schedule, but no faster than `catch_up`
+        // packets per period, and not while stalled.
+        let mut sent_ns = host_ns.max(last_sent + PACKET_PERIOD_NS / s.catch_up);
+        for &(at_s, stall_s) in &s.stalls {
+            let (from, to) = (host_start + at_s * 1e9, host_start + (at_s + stall_s) * 1e9);
+            if (from..to).contains(&sent_ns) {
+                sent_ns = to;
+            }
+        }
+        last_sent = sent_ns;
         packets.push(Packet {
             host_ns,
             toh_us,
             device_fraction_ns: device_ns.rem_euclid(1000.0),
             rate,
-            arrival_ns: (host_ns + latency) as u64,
+            sent_ns,
+            arrival_ns: (sent_ns + latency) as u64,
             since_start_s,
         });
     }
@@ -156,6 +178,11 @@ struct Report {
     max_error_over_uncertainty: f64,
     max_uncertainty_ns: u64,
     resets: Vec<ResetReason>,
+    /// Host seconds from the start at which each reset was confirmed (the
+    /// confirming packet's stamp).
+    reset_at_s: Vec<f64>,
+    /// Largest delay of a packet by a sender stall, ns.
+    max_stall_delay_ns: f64,
     not_locked_when_checked: usize,
     monotonic_violations: usize,
     firing_max_error_ns: f64,
@@ -173,8 +200,10 @@ fn run(s: &Scenario) -> (Report, ClockMapper) {
         let m: Mapping = mapper
             .observe(p.toh_us, p.arrival_ns)
             .expect("simulated stamps are below one hour");
+        report.max_stall_delay_ns = report.max_stall_delay_ns.max(p.sent_ns - p.host_ns);
         if let Some(reset) = m.reset {
             report.resets.push(reset.reason);
+            report.reset_at_s.push(p.since_start_s);
             println!("{}: reset {reset:?} at {:.4} s", s.name, p.since_start_s);
         }
         if m.epoch != epoch {
@@ -439,4 +468,133 @@ fn before_the_first_packet_nothing_maps() {
     assert_eq!(mapper.map_toh_us(5), None);
     assert_eq!(mapper.uncertainty_ns(0), u64::MAX);
     assert_eq!(mapper.state(), ClockState::Settling);
+}
+
+/// A sender stalled for `stall_s` three times (at 5, 9 and 13 s), each time
+/// catching up at 10× the packet rate: latency, not a clock step.
+fn stalls_scenario(name: &'static str, seed: u64, drift_ppm: f64, stall_s: f64) -> Scenario {
+    let mut s = Scenario::new(name, seed, drift_ppm);
+    s.burst_every_s = Some(2.5);
+    s.stalls = vec![(5.0, stall_s), (9.0, stall_s), (13.0, stall_s)];
+    s
+}
+
+fn assert_stalls_tolerated(s: &Scenario) {
+    let (report, _) = run(s);
+    let stall_ns = s.stalls.iter().map(|st| st.1 * 1e9).fold(0.0, f64::max);
+    // The stall happened: the packet due at its start went out at its end.
+    assert!(
+        report.max_stall_delay_ns >= stall_ns - PACKET_PERIOD_NS,
+        "{}: largest stall delay {} ns",
+        s.name,
+        report.max_stall_delay_ns
+    );
+    assert!(
+        report.resets.is_empty(),
+        "{}: a stall caused resets {:?} at {:?} s",
+        s.name,
+        report.resets,
+        report.reset_at_s
+    );
+    assert_steady(&report, s.name);
+}
+
+#[test]
+fn stall_of_20_ms_then_catch_up_is_not_a_step() {
+    assert_stalls_tolerated(&stalls_scenario("stalls 20 ms", 21, 40.0, 0.020));
+}
+
+#[test]
+fn stall_of_100_ms_then_catch_up_is_not_a_step() {
+    assert_stalls_tolerated(&stalls_scenario("stalls 100 ms", 22, -40.0, 0.100));
+}
+
+#[test]
+fn stall_of_300_ms_then_catch_up_is_not_a_step() {
+    assert_stalls_tolerated(&stalls_scenario("stalls 300 ms", 23, 25.0, 0.300));
+}
+
+#[test]
+fn stall_at_start_is_not_a_step() {
+    // The very first packets are the delayed ones: the first window is
+    // all latency until the sender has caught up.
+    let mut s = Scenario::new("stall 300 ms at start", 24, -30.0);
+    s.stalls = vec![(0.0, 0.300), (6.0, 0.100)];
+    assert_stalls_tolerated(&s);
+}
+
+#[test]
+fn stall_longer_than_the_tolerance_is_not_a_step_while_catching_up() {
+    // 1.5 s: the late run outlasts `stall_ns`, but it is still falling
+    // as the burst catches up when it does.
+    let mut s = Scenario::new("stall 1.5 s", 25, 10.0);
+    s.duration_s = 25.0;
+    s.stalls = vec![(8.0, 1.5)];
+    assert_stalls_tolerated(&s);
+}
+
+/// A step back of `step_s` at 8 s is detected as a jump (the device time
+/// regressing past the newest packet) within `max_delay_s`.
+fn assert_step_back_detected(name: &'static str, seed: u64, step_s: f64, max_delay_s: f64) {
+    let mut s = Scenario::new(name, seed, 35.0);
+    s.burst_every_s = Some(2.5);
+    s.events.push((8.0, DeviceEvent::Step(-step_s * 1e9)));
+    let (report, _) = run(&s);
+    assert_steady(&report, s.name);
+    assert_eq!(report.resets, vec![ResetReason::Jump], "{}", s.name);
+    let delay = report.reset_at_s[0] - 8.0;
+    println!("{}: detected {:.1} ms after the step", s.name, delay * 1e3);
+    assert!(
+        (0.0..=max_delay_s).contains(&delay),
+        "{}: detected {delay} s after the step",
+        s.name
+    );
+}
+
+#[test]
+fn step_back_0_5_s_is_detected_fast() {
+    // Eight consecutive regressed packets: ~11 ms, plus latency.
+    assert_step_back_detected("step back 0.5 s", 26, 0.5, 0.05);
+}
+
+#[test]
+fn step_back_1_9_s_is_detected_fast() {
+    assert_step_back_detected("step back 1.9 s", 27, 1.9, 0.05);
+}
+
+#[test]
+fn step_back_during_a_stall_is_still_detected() {
+    // The step is hidden in a 100 ms stall's burst: once the sender has
+    // caught up the packets still regress and stay late.
+    let mut s = Scenario::new("step back 0.5 s in a stall", 28, -20.0);
+    s.stalls = vec![(7.95, 0.100)];
+    s.events.push((8.0, DeviceEvent::Step(-0.5e9)));
+    let (report, _) = run(&s);
+    assert_steady(&report, s.name);
+    assert_eq!(report.resets, vec![ResetReason::Jump], "{}", s.name);
+    println!(
+        "{}: detected {:.1} ms after the step",
+        s.name,
+        (report.reset_at_s[0] - 8.0) * 1e3
+    );
+}
+
+#[test]
+fn small_step_back_is_a_shift_after_the_stall_tolerance() {
+    // 20 ms back: within the reordering allowance, so only persistence
+    // tells it from a stall; detected once every packet stayed late for
+    // `stall_ns` of device time.
+    let mut s = Scenario::new("step back 20 ms", 29, 15.0);
+    s.events.push((8.0, DeviceEvent::Step(-20e6)));
+    let (report, mapper) = run(&s);
+    assert_steady(&report, s.name);
+    assert_eq!(report.resets, vec![ResetReason::Shift], "{}", s.name);
+    let delay = report.reset_at_s[0] - 8.0;
+    let stall_s = mapper.config().stall_ns as f64 * 1e-9;
+    println!("{}: detected {:.1} ms after the step", s.name, delay * 1e3);
+    assert!(
+        delay >= stall_s && delay <= stall_s + 0.1,
+        "{}: detected {delay} s after the step",
+        s.name
+    );
 }

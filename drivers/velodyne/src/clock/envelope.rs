@@ -151,8 +151,9 @@ impl Envelope {
         }
     }
 
-    /// Fits the line under the window; `None` when empty.
-    pub fn fit(&self, min_slope_span_ns: i64) -> Option<Fit> {
+    /// Fits the line under the window, its slope within ±`max_slope`;
+    /// `None` when empty.
+    pub fn fit(&self, min_slope_span_ns: i64, max_slope: f64) -> Option<Fit> {
         let first = self.buckets.front()?;
         let last = self.buckets.back()?;
         let span_ns = last.t - first.t;
@@ -177,7 +178,15 @@ impl Envelope {
                 false,
             )
         } else {
-            (self.hull_line_at(t_mean)?, true)
+            let line = self.hull_line_at(t_mean)?;
+            if line.slope.abs() <= max_slope {
+                (line, true)
+            } else {
+                (
+                    self.line_under_with_slope(line.slope.clamp(-max_slope, max_slope))?,
+                    true,
+                )
+            }
         };
 
         let mut residuals: Vec<f64> = self
@@ -196,6 +205,22 @@ impl Envelope {
             packets,
             buckets: n,
             median_residual_ns,
+        })
+    }
+
+    /// The highest line of the given slope under every bucket minimum:
+    /// through the one lowest relative to that slope.
+    fn line_under_with_slope(&self, slope: f64) -> Option<Line> {
+        let first = self.buckets.front()?;
+        let lowest = self.buckets.iter().min_by(|a, b| {
+            let ra = a.d as f64 - slope * (a.t - first.t) as f64;
+            let rb = b.d as f64 - slope * (b.t - first.t) as f64;
+            ra.total_cmp(&rb)
+        })?;
+        Some(Line {
+            t_ref: lowest.t,
+            d_ref: lowest.d,
+            slope,
         })
     }
 
@@ -252,7 +277,7 @@ mod tests {
             let latency = (i * 7919) % 97;
             env.insert(t, 500 + t / 1000 + latency);
         }
-        let fit = env.fit(100).expect("non-empty window");
+        let fit = env.fit(100, 1.0).expect("non-empty window");
         assert!(fit.slope_fitted);
         for i in 0..500i64 {
             let t = i * 10;
@@ -271,12 +296,39 @@ mod tests {
     }
 
     #[test]
+    fn steep_hull_is_clamped_and_stays_under_every_sample() {
+        // A burst catching up after a stall: offset falling 0.9 ns per ns
+        // for 300 µs of device time, then flat at 1000.
+        let mut env = Envelope::new(10, 1_000_000);
+        let sample = |t: i64| 1000 + (270_000 - 9 * t / 10).max(0);
+        for t in (0..600_000).step_by(10) {
+            env.insert(t, sample(t));
+        }
+        let steep = env.fit(100, 1.0).expect("non-empty window");
+        assert!(
+            steep.line.slope < -0.5,
+            "unclamped slope {}",
+            steep.line.slope
+        );
+        let fit = env.fit(100, 1e-3).expect("non-empty window");
+        assert_eq!(fit.line.slope, -1e-3);
+        for t in (0..600_000).step_by(10) {
+            assert!(
+                fit.line.offset_at(t) <= sample(t) as f64 + 1e-6,
+                "line above sample at {t}"
+            );
+        }
+        // As high as it can be: it touches the flat part where it begins.
+        assert!((fit.line.offset_at(300_000) - 1000.0).abs() < 1e-6);
+    }
+
+    #[test]
     fn window_evicts_old_buckets() {
         let mut env = Envelope::new(10, 100);
         for t in 0..1000 {
             env.insert(t, 0);
         }
-        let fit = env.fit(1).expect("non-empty window");
+        let fit = env.fit(1, 1.0).expect("non-empty window");
         assert_eq!(fit.buckets, 10);
         assert!(fit.t_mean >= 900, "mean {} of the kept buckets", fit.t_mean);
     }
@@ -288,7 +340,7 @@ mod tests {
         env.insert(25, 100);
         assert!(env.insert(5, 10), "older bucket minimum lowered");
         assert!(env.insert(15, 50), "missing bucket inserted in order");
-        let fit = env.fit(1_000_000).expect("non-empty window");
+        let fit = env.fit(1_000_000, 1.0).expect("non-empty window");
         assert_eq!(fit.line.d_ref, 10);
         assert_eq!(fit.buckets, 3);
     }

@@ -10,13 +10,25 @@
 //! neither the latency's bias nor its jitter, and restarts itself when the
 //! device clock steps (reboot, PPS lock).
 //!
+//! Host stalls (a descheduled sender or receiver, interrupt coalescing)
+//! deliver packets late and then in a burst faster than real time; to the
+//! mapper that looks like the device clock stepping back, until the burst
+//! has caught up. So lateness alone never resets it: a step back is
+//! confirmed either by device time regressing past the newest packet for a
+//! run of packets (fast, for steps back beyond the reordering allowance) or
+//! by every packet staying late for longer than any tolerated stall
+//! (`stall_ns`) without falling back as a burst does. Early packets, which
+//! latency cannot explain, remain the fast signal of a step forward. See
+//! `step.rs`.
+//!
 //! It is a pure state machine: the caller passes arrival times in; it never
 //! reads a clock.
 //!
 //! Monotonicity: within an epoch, a device time later than every one
 //! observed before maps to a host time no earlier than any mapped before.
 //! A refit that would lower the mapping is slewed in at `max_slew_ppm`
-//! instead of stepped. Across a reset (a new [`Mapping::epoch`]) there is no
+//! (at `settling_slew_ppm` before the estimate has settled) instead of
+//! stepped; both are below 10⁶ ppm, so the mapping keeps advancing. Across a reset (a new [`Mapping::epoch`]) there is no
 //! such guarantee: the old estimate was wrong for the packets that revealed
 //! the step, and the new one may map later packets earlier than those.
 
@@ -56,19 +68,39 @@ pub struct ClockConfig {
     /// A packet arriving this much earlier than predicted cannot be
     /// latency: it counts towards a jump, ns (raised to 8× the uncertainty).
     pub early_step_ns: u64,
-    /// A packet arriving this much later than predicted is beyond any
-    /// queueing delay tolerated: it counts towards a jump, ns.
-    pub late_step_ns: u64,
-    /// Every packet arriving this much later than predicted for
-    /// `confirm_ns` means the device clock stepped back, ns.
+    /// Until the estimate is settled (after start and after a reset), the
+    /// early threshold is at least this, ns: the short window may hold only
+    /// packets a host stall delayed, so a packet that beats it by less is
+    /// more likely the first on-time one than a step, and is fed.
+    pub settling_early_ns: u64,
+    /// A packet whose device time is more than this behind the newest one
+    /// fed is a regression rather than reordering, ns.
+    pub reorder_ns: u64,
+    /// A packet arriving this much later than predicted is late: every
+    /// packet late for `stall_ns` means the device clock stepped back, ns
+    /// (raised to 8× the uncertainty).
     pub shift_ns: u64,
-    /// Device time over which a jump or shift must persist, ns. Must exceed
-    /// the longest burst of delayed packets to be tolerated.
+    /// Longest host stall tolerated, ns of device time: lateness that ends
+    /// (a packet comes back near the envelope) within this, or that is
+    /// still falling as a burst catching up falls, is latency.
+    pub stall_ns: u64,
+    /// Device time within which `confirm_packets` early packets confirm a
+    /// jump, and for which slightly early packets are held, ns.
     pub confirm_ns: u64,
-    /// Impossible packets within `confirm_ns` that confirm a jump.
+    /// Early packets within `confirm_ns`, or consecutive regressed late
+    /// packets, that confirm a jump.
     pub confirm_packets: u32,
     /// Fastest rate at which a downward correction is slewed in, ppm.
     pub max_slew_ppm: f64,
+    /// The same while the estimate is not settled, ppm (below 10⁶, so the
+    /// mapping still advances). Faster: a window that began with packets
+    /// a host stall delayed is corrected by the first on-time ones, and at
+    /// `max_slew_ppm` a 300 ms correction would take 30 s.
+    pub settling_slew_ppm: f64,
+    /// Largest drift the fit may find, ppm: a line steeper than this (a
+    /// window holding a burst that caught up after a stall slopes at
+    /// nearly −10⁶ ppm) is clamped to this slope.
+    pub max_drift_ppm: f64,
     /// Mean latency assumed until the window can measure it, ns.
     pub latency_prior_ns: u64,
     /// Drift assumed while the window is too short to fit it, ppm.
@@ -88,11 +120,15 @@ impl Default for ClockConfig {
             min_slope_span_ns: 500_000_000,
             hold_ns: 30_000,
             early_step_ns: 300_000,
-            late_step_ns: 200_000_000,
+            settling_early_ns: 20_000_000,
+            reorder_ns: 30_000_000,
             shift_ns: 300_000,
+            stall_ns: 1_000_000_000,
             confirm_ns: 500_000_000,
             confirm_packets: 8,
             max_slew_ppm: 10_000.0,
+            settling_slew_ppm: 500_000.0,
+            max_drift_ppm: 1_000.0,
             latency_prior_ns: 1_000_000,
             drift_prior_ppm: 100.0,
             holdover_ppm: 5.0,
@@ -115,9 +151,12 @@ pub enum ClockState {
 /// What revealed a clock step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ResetReason {
-    /// Several packets far off the prediction (reboot, PPS step).
+    /// Several packets far earlier than predicted (reboot, step forward),
+    /// or a run of packets whose device time went back past the newest
+    /// one (reboot, step back).
     Jump,
-    /// All packets later than predicted for `confirm_ns` (device clock stepped back).
+    /// All packets later than predicted for `stall_ns` (device clock
+    /// stepped back by less than the reordering allowance shows).
     Shift,
 }
 
@@ -229,7 +268,14 @@ impl ClockMapper {
             Some(fit) => {
                 let e = d as f64 - fit.line.offset_at(t);
                 let thresholds = self.thresholds(t);
-                match self.detector.check(Held { t, d, e }, &thresholds) {
+                let reorder = ns_i64(self.config.reorder_ns);
+                let regressed = self
+                    .newest_t
+                    .is_some_and(|newest| t < newest.saturating_sub(reorder));
+                match self
+                    .detector
+                    .check(Held { t, d, e }, regressed, &thresholds)
+                {
                     Verdict::Feed => self.feed(t, d),
                     Verdict::Withhold => {}
                     verdict @ (Verdict::Jump | Verdict::Shift) => {
@@ -354,8 +400,16 @@ impl ClockMapper {
     }
 
     fn refit(&mut self) {
-        let Some(new_fit) = self.envelope.fit(ns_i64(self.config.min_slope_span_ns)) else {
+        let Some(new_fit) = self.envelope.fit(
+            ns_i64(self.config.min_slope_span_ns),
+            self.config.max_drift_ppm * 1e-6,
+        ) else {
             return;
+        };
+        let slew_ppm = if self.state() == ClockState::Locked {
+            self.config.max_slew_ppm
+        } else {
+            self.config.settling_slew_ppm
         };
         if let (Some(old_fit), Some(join)) = (self.fit, self.newest_t) {
             let old = old_fit.line.offset_at(join) + self.slew.map_or(0.0, |s| s.at(join));
@@ -363,7 +417,7 @@ impl ClockMapper {
             self.slew = (drop > 0.0).then_some(Slew {
                 t_start: join,
                 c0: drop,
-                rate: self.config.max_slew_ppm * 1e-6,
+                rate: slew_ppm * 1e-6,
             });
         }
         self.fit = Some(new_fit);
@@ -406,13 +460,21 @@ impl ClockMapper {
         let c = &self.config;
         let base = self.base_uncertainty(t);
         let scaled = 8.0 * base;
+        let mut early_ns = (c.early_step_ns as f64).max(scaled);
+        let mut hold_ns = (c.hold_ns as f64).max(4.0 * base);
+        if self.state() != ClockState::Locked {
+            // Not settled: the window may be all delayed packets (see
+            // `settling_early_ns`); the first on-time ones lower it at once.
+            early_ns = early_ns.max(c.settling_early_ns as f64);
+            hold_ns = hold_ns.max(c.settling_early_ns as f64);
+        }
         Thresholds {
-            hold_ns: (c.hold_ns as f64).max(4.0 * base),
-            early_ns: (c.early_step_ns as f64).max(scaled),
-            late_ns: (c.late_step_ns as f64).max(scaled),
+            hold_ns,
+            early_ns,
             shift_ns: (c.shift_ns as f64).max(scaled),
             confirm_ns: ns_i64(c.confirm_ns),
             confirm_packets: c.confirm_packets.max(1) as usize,
+            stall_ns: ns_i64(c.stall_ns),
         }
     }
 

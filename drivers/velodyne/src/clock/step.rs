@@ -1,16 +1,32 @@
-//! Telling a clock step from latency.
+//! Telling a clock step from latency, including host stalls.
 //!
 //! Prediction error `e = arrival − predicted arrival` is latency above the
-//! envelope when the device clock behaves. Two patterns cannot be latency:
+//! envelope when the device clock behaves. Latency is never negative, but
+//! it can be large and it comes in bursts: a host that stalls (a
+//! descheduled sender or receiver, NIC interrupt coalescing) delivers the
+//! packets of the stall late and then all at once, faster than real time,
+//! until it has caught up. Such a burst looks like a step back of the
+//! device clock for as long as it lasts; what sets it apart is that it
+//! ends. The patterns that cannot be latency:
 //!
-//! * **Jump**: `e` far below zero (a packet cannot arrive before it was
-//!   sent) or beyond any plausible queueing delay. A handful of such packets
-//!   within a short time is a reboot or PPS step; one alone is a corrupt or
-//!   freak packet and is ignored.
-//! * **Shift**: `e` above a small threshold for every packet over a
-//!   stretch longer than any burst. Bursts end, and a packet that crossed
-//!   quickly brings `e` back to zero; after the device clock stepped back,
-//!   none does.
+//! * **Early jump**: `e` far below zero. A packet cannot arrive before it
+//!   was sent, so a handful of such packets within a short time is a
+//!   reboot or a step forward (PPS lock); one alone is a corrupt or freak
+//!   packet and is ignored. This is the fast signal.
+//! * **Regression**: device time going back past the newest packet fed by
+//!   more than any reordering, for several packets in a row, each of them
+//!   late. A stall delays packets but keeps their order, and a straggler or
+//!   a duplicate is a single packet; a run of them is the device clock
+//!   stepping back (or rebooting to an earlier time). Also fast, but only
+//!   for steps back longer than the reordering allowance plus the run.
+//! * **Shift**: `e` above a small threshold for *every* packet over more
+//!   device time than any plausible stall, and not still falling the way
+//!   a catching-up burst falls. After a stall some packet comes back near
+//!   the envelope; after the device clock stepped back, none does. This
+//!   is the slow signal, for steps back too small to show as a regression.
+//!
+//! A packet that is merely very late is not evidence of anything on its
+//! own: however late, a stall can explain it.
 //!
 //! Packets a little earlier than predicted (more than the hold threshold,
 //! less than a jump) are held back for `confirm_ns`: they would drag the
@@ -35,7 +51,7 @@ pub(crate) enum Verdict {
     Feed,
     /// Keep the packet out of the estimator for now.
     Withhold,
-    /// A jump is confirmed: reset with the held packets.
+    /// A jump (early packets or a regression) is confirmed: reset with the held packets.
     Jump,
     /// A shift is confirmed: reset with the held packets.
     Shift,
@@ -46,10 +62,13 @@ pub(crate) enum Verdict {
 pub(crate) struct Thresholds {
     pub hold_ns: f64,
     pub early_ns: f64,
-    pub late_ns: f64,
     pub shift_ns: f64,
+    /// Window within which early packets confirm a jump, and after which
+    /// held packets are released.
     pub confirm_ns: i64,
     pub confirm_packets: usize,
+    /// Device time over which every packet must be late to confirm a shift.
+    pub stall_ns: i64,
 }
 
 /// Most packets held in one run; beyond this the oldest are dropped
@@ -58,27 +77,35 @@ const MAX_HELD: usize = 8192;
 
 #[derive(Clone, Debug, Default)]
 pub(crate) struct StepDetector {
-    /// Device times of recent impossible packets, within the confirm time.
+    /// Device times of recent early-impossible packets, within the confirm time.
     jumps: VecDeque<i64>,
-    /// Every packet since the first impossible packet still in `jumps`.
+    /// Every packet since the first early packet still in `jumps`.
     jump_run: Vec<Held>,
+    /// Consecutive late packets whose device time went back past the newest.
+    regress_run: Vec<Held>,
     /// Consecutive packets with `e` above the shift threshold.
     shift_run: Vec<Held>,
     /// Slightly early packets waiting to be released into the estimator.
     pending: VecDeque<Held>,
+    /// Which run confirmed the last jump (for the seed).
+    confirmed_by_regression: bool,
 }
 
 impl StepDetector {
     pub fn clear(&mut self) {
         self.jumps.clear();
         self.jump_run.clear();
+        self.regress_run.clear();
         self.shift_run.clear();
         self.pending.clear();
+        self.confirmed_by_regression = false;
     }
 
-    /// Classifies one packet.
-    pub fn check(&mut self, held: Held, th: &Thresholds) -> Verdict {
-        let impossible = held.e < -th.early_ns || held.e > th.late_ns;
+    /// Classifies one packet. `regressed`: its device time is more than
+    /// the reordering allowance behind the newest packet fed.
+    pub fn check(&mut self, held: Held, regressed: bool, th: &Thresholds) -> Verdict {
+        let early = held.e < -th.early_ns;
+        let late = held.e > th.shift_ns;
 
         while self
             .jumps
@@ -90,27 +117,41 @@ impl StepDetector {
         if self.jumps.is_empty() {
             self.jump_run.clear();
         }
-        if impossible {
+        if early {
             self.jumps.push_back(held.t);
         }
         if !self.jumps.is_empty() {
             push_bounded(&mut self.jump_run, held);
         }
         if self.jumps.len() >= th.confirm_packets {
+            self.confirmed_by_regression = false;
             return Verdict::Jump;
         }
 
-        if held.e > th.shift_ns {
+        // A regression run: consecutive late packets behind the newest (the
+        // device counting on from its new, earlier reading). Not required
+        // to be in order: latency reorders neighbours after a step as before.
+        if late && regressed {
+            push_bounded(&mut self.regress_run, held);
+        } else {
+            self.regress_run.clear();
+        }
+        if self.regress_run.len() >= th.confirm_packets {
+            self.confirmed_by_regression = true;
+            return Verdict::Jump;
+        }
+
+        if late {
             push_bounded(&mut self.shift_run, held);
             let start = self.shift_run.first().map_or(held.t, |h| h.t);
-            if held.t.saturating_sub(start) >= th.confirm_ns {
+            if held.t.saturating_sub(start) >= th.stall_ns && !self.still_falling(th) {
                 return Verdict::Shift;
             }
         } else {
             self.shift_run.clear();
         }
 
-        if impossible {
+        if early {
             Verdict::Withhold
         } else if held.e < -th.hold_ns {
             if self.pending.len() >= MAX_HELD {
@@ -121,6 +162,30 @@ impl StepDetector {
         } else {
             Verdict::Feed
         }
+    }
+
+    /// Whether the late run still falls the way a burst catching up after
+    /// a stall falls: the least error of its last quarter (by device time)
+    /// below that of the quarter before by more than the shift threshold.
+    /// After a real step back both sit at the step, give or take drift
+    /// and the latency floor; the first half may hold packets from before
+    /// the stall or step, so it says nothing.
+    fn still_falling(&self, th: &Thresholds) -> bool {
+        let run = &self.shift_run;
+        let (Some(first), Some(last)) = (run.first(), run.last()) else {
+            return false;
+        };
+        let span = last.t - first.t;
+        let (half, three_quarters) = (first.t + span / 2, first.t + span / 4 * 3);
+        let least = |from: i64, to: i64| {
+            run.iter()
+                .filter(|h| (from..to).contains(&h.t))
+                .map(|h| h.e)
+                .fold(f64::INFINITY, f64::min)
+        };
+        let third = least(half, three_quarters);
+        let fourth = least(three_quarters, last.t.saturating_add(1));
+        third.is_finite() && fourth.is_finite() && fourth < third - th.shift_ns
     }
 
     /// Held packets older than the confirm time at device time `now`: no
@@ -153,20 +218,12 @@ impl StepDetector {
                     .filter(|h| h.e >= step - th.hold_ns)
                     .collect()
             }
+            _ if self.confirmed_by_regression => std::mem::take(&mut self.regress_run),
             _ => {
+                // Early ones only: a straggler sent before the step looks
+                // ordinary and stays out.
                 let run = std::mem::take(&mut self.jump_run);
-                // Impossible on the same side as the confirming packet: a
-                // straggler sent before the step looks ordinary and stays out.
-                let late = run.last().is_some_and(|h| h.e > 0.0);
-                run.into_iter()
-                    .filter(|h| {
-                        if late {
-                            h.e > th.late_ns
-                        } else {
-                            h.e < -th.early_ns
-                        }
-                    })
-                    .collect()
+                run.into_iter().filter(|h| h.e < -th.early_ns).collect()
             }
         };
         self.clear();
@@ -174,26 +231,26 @@ impl StepDetector {
     }
 
     /// How far the clock may be off given the suspicion in progress, ns:
-    /// the smallest error of a long shift run, or of the recent impossible packets.
+    /// the smallest error of a long late run, of a regression run, or of
+    /// the recent early packets.
     pub fn suspicion_ns(&self, th: &Thresholds) -> f64 {
+        let least_abs = |run: &[Held], keep: &dyn Fn(&Held) -> bool| {
+            run.iter()
+                .filter(|h| keep(h))
+                .map(|h| h.e.abs())
+                .fold(f64::INFINITY, f64::min)
+        };
         let mut bound: f64 = 0.0;
         if let (Some(first), Some(last)) = (self.shift_run.first(), self.shift_run.last()) {
             if last.t.saturating_sub(first.t) >= th.confirm_ns / 4 {
-                let least = self
-                    .shift_run
-                    .iter()
-                    .map(|h| h.e)
-                    .fold(f64::INFINITY, f64::min);
-                bound = bound.max(least);
+                bound = bound.max(least_abs(&self.shift_run, &|_| true));
             }
         }
+        if self.regress_run.len() >= 2 {
+            bound = bound.max(least_abs(&self.regress_run, &|_| true));
+        }
         if self.jumps.len() >= 2 {
-            let least = self
-                .jump_run
-                .iter()
-                .filter(|h| h.e < -th.early_ns || h.e > th.late_ns)
-                .map(|h| h.e.abs())
-                .fold(f64::INFINITY, f64::min);
+            let least = least_abs(&self.jump_run, &|h| h.e < -th.early_ns);
             if least.is_finite() {
                 bound = bound.max(least);
             }
