@@ -173,3 +173,37 @@ fn views_default_to_the_view_budget() {
         )
     );
 }
+
+/// A HydraView process creates its iceoryx2 nodes with an explicit config,
+/// so iceoryx2 no longer warns at start that it found no config file; its
+/// other output stays. `hydraview view` with nothing to subscribe to makes
+/// a node and then fails: the quickest process that does.
+#[test]
+fn no_config_file_warning_at_start() {
+    let _turn = SHM.lock().unwrap_or_else(|e| e.into_inner());
+    // Nowhere iceoryx2 would find a file, but /etc (the machine's).
+    let dir = std::env::temp_dir().join(format!("hv-qos-noconfig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_hydraview"))
+        .args(["view", "--wait", "0", "--prefix"])
+        .arg(format!("hvtest-{}-noservice", std::process::id()))
+        .current_dir(&dir)
+        .env("HOME", &dir)
+        .env("RUST_LOG", "info")
+        .output()
+        .expect("running hydraview view");
+    let _ = std::fs::remove_dir_all(&dir);
+    // iceoryx2's console logger writes to stderr; stdout is read too so
+    // that a logger on the other stream cannot hide the warning.
+    let stderr = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stderr),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    println!("{stderr}");
+    // It did get as far as iceoryx2: the service is missing, not the node.
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains("noservice"), "{stderr}");
+    assert!(!stderr.contains("No config file was loaded"), "{stderr}");
+    assert!(!stderr.contains("global_config"), "{stderr}");
+}

@@ -46,8 +46,21 @@ const TICK: Duration = Duration::from_millis(100);
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = DaemonConfig::load(&args.config)?;
     if args.check {
+        // iceoryx2's file is checked too: a typo there would otherwise
+        // only show when the daemon starts.
+        if let Some(path) = &config.transport.iceoryx2_config {
+            hydraview::transport::read_iceoryx2_config(path)?;
+        }
         println!("{}", describe(&config));
         return Ok(());
+    }
+    // Before any node: every publisher of this process uses this config.
+    // A file in use is logged by the transport; the defaults are said here
+    // so that the daemon's log always states its iceoryx2 config.
+    let iceoryx2 =
+        hydraview::transport::use_iceoryx2_config(config.transport.iceoryx2_config.as_deref())?;
+    if iceoryx2 == hydraview::transport::Iceoryx2ConfigSource::Defaults {
+        tracing::info!("iceoryx2 config: {iceoryx2}");
     }
     let notifier = Notifier::from_env()?.map(Arc::new);
     let watchdog = watchdog_interval_from_env()?;
@@ -80,7 +93,7 @@ fn describe(c: &DaemonConfig) -> String {
     let names: Vec<&str> = c.rig.cameras.iter().map(|c| c.name.as_str()).collect();
     format!(
         "config {}: rig {rig} ({} {} rpm; cameras {}); lidar {lidar}; cameras {cameras}; \
-         services {}/…; max {} subscribers ({} per view)",
+         services {}/…; max {} subscribers ({} per view); iceoryx2 config {}",
         c.path.display(),
         c.rig.lidar.model,
         c.rig.lidar.rpm,
@@ -88,6 +101,10 @@ fn describe(c: &DaemonConfig) -> String {
         c.transport.prefix,
         c.transport.max_subscribers,
         c.transport.max_view_subscribers,
+        c.transport
+            .iceoryx2_config
+            .as_ref()
+            .map_or("searched".to_string(), |p| p.display().to_string()),
     )
 }
 

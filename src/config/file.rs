@@ -67,6 +67,7 @@ struct TransportSection {
     prefix: Option<String>,
     max_subscribers: Option<i64>,
     max_view_subscribers: Option<i64>,
+    iceoryx2_config: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -514,10 +515,21 @@ fn transport(ctx: &Ctx, s: TransportSection) -> Result<TransportConfig, ConfigEr
         s.max_view_subscribers,
         DEFAULT_MAX_VIEW_SUBSCRIBERS,
     )?;
+    let iceoryx2_config = match s.iceoryx2_config.as_deref() {
+        None => None,
+        Some("") => {
+            return Err(ctx.err(
+                "transport.iceoryx2_config",
+                "empty; leave the key out to use iceoryx2's own search path or defaults",
+            ))
+        }
+        Some(p) => Some(ctx.existing_file("transport.iceoryx2_config", p)?),
+    };
     Ok(TransportConfig {
         prefix,
         max_subscribers,
         max_view_subscribers,
+        iceoryx2_config,
     })
 }
 

@@ -135,6 +135,11 @@ pub struct TransportConfig {
     /// Most subscribers of each `<prefix>/view/<i>` (six services, so kept
     /// apart and smaller by default).
     pub max_view_subscribers: usize,
+    /// iceoryx2's own config file (resolved, exists). None: the file
+    /// iceoryx2 finds on its search path, else its defaults. Subscribers
+    /// must use the same one (same root path and prefix) to see the
+    /// services.
+    pub iceoryx2_config: Option<PathBuf>,
 }
 
 /// The `[sync]` threshold.

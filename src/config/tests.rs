@@ -299,7 +299,30 @@ fn transport_errors() {
             prefix: "car-7/hv_2".into(),
             max_subscribers: 2,
             max_view_subscribers: 3,
+            iceoryx2_config: None,
         }
+    );
+}
+
+#[test]
+fn iceoryx2_config_is_a_resolved_existing_file() {
+    // Any existing file passes the config's check; iceoryx2's own parse is
+    // the transport's (at `hydraview run --check` and at start).
+    let c = parse(&format!("{RIG}[transport]\niceoryx2_config = \"rig.toml\"")).unwrap();
+    assert_eq!(
+        c.transport.iceoryx2_config,
+        Some(Path::new(ROOT).join("config/rig.toml"))
+    );
+    assert_eq!(parse(RIG).unwrap().transport.iceoryx2_config, None);
+    assert_field(
+        &format!("{RIG}[transport]\niceoryx2_config = \"nope.toml\""),
+        "transport.iceoryx2_config",
+        "no such file",
+    );
+    assert_field(
+        &format!("{RIG}[transport]\niceoryx2_config = \"\""),
+        "transport.iceoryx2_config",
+        "empty",
     );
 }
 

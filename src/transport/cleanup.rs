@@ -8,10 +8,157 @@
 //! happened. Every HydraView node does this before creating ports, and
 //! reports what it removed.
 
-use iceoryx2::node::{NodeBuilder, NodeState, NodeView};
-use iceoryx2::prelude::{CallbackProgression, Config, Node, NodeName, SignalHandlingMode};
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+
+use iceoryx2::node::{NodeBuilder, NodeCleanupFailure, NodeState, NodeView};
+use iceoryx2::prelude::{
+    CallbackProgression, Config, FilePath, Node, NodeName, SemanticString, SignalHandlingMode,
+};
 
 use super::{IpcService, TransportError};
+
+/// Where this process's iceoryx2 configuration came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Iceoryx2ConfigSource {
+    /// A file the application named (`transport.iceoryx2_config`).
+    Named(PathBuf),
+    /// The first file of iceoryx2's own search path that exists.
+    Found(PathBuf),
+    /// No file: iceoryx2's built-in defaults, what every process without
+    /// a config file uses, so subscribers in any language agree.
+    Defaults,
+}
+
+impl std::fmt::Display for Iceoryx2ConfigSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Iceoryx2ConfigSource::Named(p) => write!(f, "{} (named)", p.display()),
+            Iceoryx2ConfigSource::Found(p) => write!(f, "{}", p.display()),
+            Iceoryx2ConfigSource::Defaults => write!(f, "built-in defaults"),
+        }
+    }
+}
+
+/// The process's iceoryx2 configuration, chosen once. Every HydraView node
+/// is created with it explicitly: left to itself, iceoryx2 looks for a
+/// file on the first node and, finding none, prints "No config file was
+/// loaded" at warning level on every start, which reads like a fault.
+static ICEORYX2_CONFIG: OnceLock<(Config, Iceoryx2ConfigSource)> = OnceLock::new();
+
+/// Serializes the first choice so that two threads cannot load two files.
+static CHOOSING: Mutex<()> = Mutex::new(());
+
+/// iceoryx2 0.10's search path, in its order: `config/iceoryx2.toml` under
+/// the working directory, `~/.config/iceoryx2/iceoryx2.toml`, then
+/// `/etc/iceoryx2/iceoryx2.toml`. The names come from iceoryx2's own
+/// constants so that a process of ours and, say, a Python subscriber pick
+/// the same file. The home directory is `$HOME` (iceoryx2 reads the
+/// password database; they differ only for a process that changed it).
+pub fn iceoryx2_search_path() -> Vec<PathBuf> {
+    let name = Config::default_config_file_name().to_string();
+    let dir = Config::relative_config_path().to_string();
+    let mut paths = vec![PathBuf::from(
+        Config::default_config_file_path().to_string(),
+    )];
+    if let Some(home) = std::env::var_os("HOME").filter(|h| !h.is_empty()) {
+        paths.push(PathBuf::from(home).join(".config").join(&dir).join(&name));
+    }
+    paths.push(Path::new("/etc").join(&dir).join(&name));
+    paths
+}
+
+/// Reads an iceoryx2 config file (keys left out keep iceoryx2's defaults,
+/// as in `Config::from_file`), with the TOML error in the message.
+pub fn read_iceoryx2_config(path: &Path) -> Result<Config, TransportError> {
+    let err = |reason: String| TransportError::Iceoryx2Config {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    toml::from_str::<Config>(&text).map_err(|e| err(format!("not an iceoryx2 config: {e}")))
+}
+
+/// Decides the config: `named` if given, else the first existing file of
+/// `search`, else the defaults. A file that exists but cannot be read is
+/// an error, not a reason to try the next one: running on another
+/// config than the subscribers means not seeing each other's services.
+fn resolve_iceoryx2_config(
+    named: Option<&Path>,
+    search: &[PathBuf],
+) -> Result<(Config, Iceoryx2ConfigSource), TransportError> {
+    if let Some(path) = named {
+        return Ok((
+            read_iceoryx2_config(path)?,
+            Iceoryx2ConfigSource::Named(path.to_path_buf()),
+        ));
+    }
+    for path in search {
+        if path.exists() {
+            return Ok((
+                read_iceoryx2_config(path)?,
+                Iceoryx2ConfigSource::Found(path.clone()),
+            ));
+        }
+    }
+    Ok((Config::default(), Iceoryx2ConfigSource::Defaults))
+}
+
+/// Chooses this process's iceoryx2 config: the file `named` (the daemon's
+/// `transport.iceoryx2_config`), or when None what iceoryx2 itself would
+/// find, or its defaults. Call it before the first publisher or
+/// subscriber; without a call the first node does it with None. Asking
+/// again for the same choice is fine, naming another file once one is in
+/// use is an error (nodes of one process must share a config).
+pub fn use_iceoryx2_config(named: Option<&Path>) -> Result<Iceoryx2ConfigSource, TransportError> {
+    let (_, source) = chosen(named)?;
+    match (named, source) {
+        (Some(path), Iceoryx2ConfigSource::Named(used)) if used != path => {
+            Err(TransportError::Iceoryx2Config {
+                path: path.to_path_buf(),
+                reason: format!("this process already uses {}", used.display()),
+            })
+        }
+        (Some(path), Iceoryx2ConfigSource::Found(_) | Iceoryx2ConfigSource::Defaults) => {
+            Err(TransportError::Iceoryx2Config {
+                path: path.to_path_buf(),
+                reason: format!("this process already uses {source}"),
+            })
+        }
+        _ => Ok(source.clone()),
+    }
+}
+
+/// The process's config, chosen on first use.
+fn chosen(named: Option<&Path>) -> Result<&'static (Config, Iceoryx2ConfigSource), TransportError> {
+    if let Some(c) = ICEORYX2_CONFIG.get() {
+        return Ok(c);
+    }
+    // A poisoned lock only means another thread panicked while choosing;
+    // the OnceLock tells whether it got as far as setting.
+    let _guard = CHOOSING.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(c) = ICEORYX2_CONFIG.get() {
+        return Ok(c);
+    }
+    let (config, source) = resolve_iceoryx2_config(named, &iceoryx2_search_path())?;
+    if let Iceoryx2ConfigSource::Named(path) | Iceoryx2ConfigSource::Found(path) = &source {
+        // Also make it iceoryx2's global config, which it falls back to
+        // where no node is at hand (removing a dead node whose details are
+        // gone); it was read fine just above.
+        if let Ok(file) = FilePath::new(path.as_os_str().as_encoded_bytes()) {
+            let _ = Config::setup_global_config_from_file(&file);
+        }
+        tracing::info!("iceoryx2 config: {source}");
+    } else {
+        tracing::debug!("iceoryx2 config: {source}");
+    }
+    Ok(ICEORYX2_CONFIG.get_or_init(|| (config, source)))
+}
+
+/// The config every HydraView node and node listing uses.
+pub(crate) fn iceoryx2_config() -> Result<&'static Config, TransportError> {
+    chosen(None).map(|(config, _)| config)
+}
 
 /// What a cleanup pass found.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -55,7 +202,7 @@ impl NodeOptions {
 pub fn cleanup_stale_resources() -> Result<CleanupReport, TransportError> {
     let mut report = CleanupReport::default();
     let mut dead = Vec::new();
-    Node::<IpcService>::list(Config::global_config(), |state| {
+    Node::<IpcService>::list(iceoryx2_config()?, |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view);
         }
@@ -69,6 +216,16 @@ pub fn cleanup_stale_resources() -> Result<CleanupReport, TransportError> {
         let id = format!("{:?}", view.id());
         match view.try_remove_stale_resources() {
             Ok(()) => report.removed += 1,
+            // Another process (a subscriber starting at the same time) is
+            // removing or has removed it: the outcome wanted, nothing for
+            // an operator to act on.
+            Err(
+                e @ (NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode
+                | NodeCleanupFailure::ResourcesAlreadyCleanedUp),
+            ) => {
+                tracing::debug!(node = %id, error = ?e, "dead iceoryx2 node removed by another process");
+                report.failed += 1;
+            }
             Err(e) => {
                 tracing::warn!(node = %id, error = ?e, "could not remove a dead iceoryx2 node");
                 report.failed += 1;
@@ -94,6 +251,7 @@ pub(crate) fn open_node(
         SignalHandlingMode::Disabled
     };
     let node = NodeBuilder::new()
+        .config(iceoryx2_config()?)
         .name(&name)
         .signal_handling_mode(mode)
         .create::<IpcService>()
@@ -113,4 +271,96 @@ pub(crate) fn open_node(
         );
     }
     Ok((node, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A scratch directory of this test process.
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("hv-iox2cfg-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        dir
+    }
+
+    #[test]
+    fn no_file_means_iceoryx2s_defaults() {
+        let dir = scratch("none");
+        let search = [dir.join("a/iceoryx2.toml"), dir.join("b/iceoryx2.toml")];
+        let (config, source) = resolve_iceoryx2_config(None, &search).expect("defaults");
+        assert_eq!(source, Iceoryx2ConfigSource::Defaults);
+        assert_eq!(config, Config::default());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn first_existing_file_of_the_search_path_wins() {
+        let dir = scratch("found");
+        let (first, second) = (dir.join("first.toml"), dir.join("second.toml"));
+        std::fs::write(&second, "[global]\nprefix = \"hvsecond_\"\n").expect("write");
+        let search = [first.clone(), second.clone()];
+        let (config, source) = resolve_iceoryx2_config(None, &search).expect("second");
+        assert_eq!(source, Iceoryx2ConfigSource::Found(second.clone()));
+        assert_eq!(config.global.prefix.to_string(), "hvsecond_");
+        // Keys left out keep their defaults.
+        assert_eq!(config.defaults, Config::default().defaults);
+
+        std::fs::write(&first, "[global]\nprefix = \"hvfirst_\"\n").expect("write");
+        let (config, source) = resolve_iceoryx2_config(None, &search).expect("first");
+        assert_eq!(source, Iceoryx2ConfigSource::Found(first.clone()));
+        assert_eq!(config.global.prefix.to_string(), "hvfirst_");
+
+        // A named file beats the search path.
+        let named = dir.join("named.toml");
+        std::fs::write(&named, "[global]\nprefix = \"hvnamed_\"\n").expect("write");
+        let (config, source) = resolve_iceoryx2_config(Some(&named), &search).expect("named");
+        assert_eq!(source, Iceoryx2ConfigSource::Named(named.clone()));
+        assert_eq!(config.global.prefix.to_string(), "hvnamed_");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_broken_file_is_an_error_not_a_fallback() {
+        let dir = scratch("broken");
+        let (broken, good) = (dir.join("broken.toml"), dir.join("good.toml"));
+        std::fs::write(&broken, "[global]\nprefix = 7\n").expect("write");
+        std::fs::write(&good, "").expect("write");
+        let e = resolve_iceoryx2_config(None, &[broken.clone(), good]).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("broken.toml") && msg.contains("prefix"),
+            "{msg}"
+        );
+        let e = resolve_iceoryx2_config(Some(&dir.join("missing.toml")), &[]).unwrap_err();
+        assert!(e.to_string().contains("missing.toml"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn search_path_is_iceoryx2s() {
+        let paths = iceoryx2_search_path();
+        assert_eq!(paths.first(), Some(&PathBuf::from("config/iceoryx2.toml")));
+        assert_eq!(
+            paths.last(),
+            Some(&PathBuf::from("/etc/iceoryx2/iceoryx2.toml"))
+        );
+    }
+
+    /// The process-wide choice: made once, the same choice again is fine,
+    /// another one is refused. (The only test here that makes it.)
+    #[test]
+    fn the_process_keeps_its_first_choice() {
+        let first = use_iceoryx2_config(None).expect("first choice");
+        assert_eq!(use_iceoryx2_config(None).expect("same again"), first);
+        let other = scratch("other").join("other.toml");
+        std::fs::write(&other, "").expect("write");
+        let e = use_iceoryx2_config(Some(&other)).unwrap_err();
+        assert!(e.to_string().contains("already uses"), "{e}");
+        assert!(std::ptr::eq(
+            iceoryx2_config().expect("config"),
+            &ICEORYX2_CONFIG.get().expect("chosen").0
+        ));
+        let _ = std::fs::remove_file(&other);
+    }
 }

@@ -89,6 +89,15 @@ pub enum TransportError {
         /// The limit.
         limit: usize,
     },
+    /// The iceoryx2 config file could not be used (unreadable, not
+    /// iceoryx2's TOML, or a second, different choice in one process).
+    #[error("iceoryx2 config {}: {reason}", path.display())]
+    Iceoryx2Config {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// A wrong layout view of a loaned payload.
     #[error("service `{service}`: {source}")]
     Layout {

@@ -26,7 +26,10 @@ mod publisher;
 mod qos;
 mod subscriber;
 
-pub use cleanup::{cleanup_stale_resources, CleanupReport, NodeOptions};
+pub use cleanup::{
+    cleanup_stale_resources, iceoryx2_search_path, read_iceoryx2_config, use_iceoryx2_config,
+    CleanupReport, Iceoryx2ConfigSource, NodeOptions,
+};
 pub use error::TransportError;
 pub use header::{
     CameraEntry, FusedHeader, PointsHeader, ViewHeader, WireLayer, MAX_CAMERAS, MAX_LAYERS,
