@@ -340,6 +340,40 @@ fn opencv_yaml_round_trip() {
     }
 }
 
+/// The CI fuzzer's second find: a name with a quote and a '#' came back
+/// cut at the '#' and with its escapes left in.
+#[test]
+fn opencv_yaml_round_trips_any_name() {
+    let base = Intrinsics::of_camera(&shipped().cameras[0]);
+    for name in [
+        "\"front#",
+        "a # b",
+        "back\\slash\\\"",
+        "it's",
+        "line\nbreak\ttab\u{1}\u{7f}",
+        "\u{85}\u{feff}",
+        "é ü",
+        "",
+    ] {
+        let i = Intrinsics {
+            camera_name: name.to_string(),
+            ..base.clone()
+        };
+        let yaml = opencv_yaml::to_opencv_yaml(&i);
+        let back = opencv_yaml::from_opencv_yaml(&yaml)
+            .unwrap_or_else(|e| panic!("{name:?}: {e}\n{yaml}"));
+        assert_eq!(back.camera_name, name, "{yaml}");
+    }
+    // Comments still end a line outside quotes, YAML's way.
+    let yaml = opencv_yaml::to_opencv_yaml(&base).replacen(
+        "camera_name: ",
+        "camera_name: 'it''s # not a comment' # a comment\nold_name: ",
+        1,
+    );
+    let back = opencv_yaml::from_opencv_yaml(&yaml).unwrap_or_else(|e| panic!("{e}\n{yaml}"));
+    assert_eq!(back.camera_name, "it's # not a comment");
+}
+
 #[test]
 fn opencv_yaml_as_opencv_writes_it() {
     // The layout cv::FileStorage produces: %.16e numbers, `0.` and `1.`,

@@ -169,6 +169,126 @@ fn jittered_cameras_get_nearest_frame_within_threshold() {
     assert!(worst_gap < 21 * MS, "worst gap {worst_gap} ns");
 }
 
+/// Early decisions (the next frame provably no nearer) pick exactly what
+/// waiting picks, for every scan and camera, and never later; here frames
+/// arrive 20 ms after their stamp and the slack lets waiting catch them.
+#[test]
+fn early_decision_picks_what_waiting_picks_sooner() {
+    let mut rng = Rng(11);
+    let t0 = 1_000_000_000u64;
+    let scans = 80;
+    let frames: Vec<_> = (0..CAMS)
+        .map(|_| {
+            camera_frames(
+                &mut rng,
+                t0 - SCAN,
+                t0 + (scans + 2) * SCAN,
+                1.0e6,
+                0.02,
+                None,
+            )
+        })
+        .collect();
+    let config = |early_decision| SyncConfig {
+        delivery_slack_ns: 25 * MS,
+        early_decision,
+        ..SyncConfig::default()
+    };
+    let waited = run_scans(&frames, 20 * MS, scans, t0, config(false));
+    let early = run_scans(&frames, 20 * MS, scans, t0, config(true));
+    assert_eq!(waited.len(), scans as usize);
+    assert_eq!(early.len(), waited.len());
+    let (mut sum_waited, mut sum_early, mut sooner) = (0u64, 0u64, 0usize);
+    for ((tw, w), (te, e)) in waited.iter().zip(&early) {
+        assert_eq!(w.scan_seq, e.scan_seq);
+        for (dw, de) in w.decisions.iter().zip(&e.decisions) {
+            assert_eq!(
+                dw.frame, de.frame,
+                "scan {} camera {}",
+                w.scan_seq, dw.camera
+            );
+            assert_eq!(
+                dw.status, de.status,
+                "scan {} camera {}",
+                w.scan_seq, dw.camera
+            );
+            if let Some(f) = de.frame {
+                assert_eq!(f, nearest(&frames[de.camera], de.target_ns));
+            }
+        }
+        assert!(
+            te <= tw,
+            "scan {}: early {te} after waiting {tw}",
+            w.scan_seq
+        );
+        sooner += usize::from(te < tw);
+        sum_waited += tw - (t0 + w.scan_seq * SCAN);
+        sum_early += te - (t0 + e.scan_seq * SCAN);
+    }
+    assert!(
+        sooner * 4 >= early.len() && sum_early < sum_waited,
+        "{sooner} of {} scans sooner; mean wait after scan end {} vs {} ms",
+        early.len(),
+        sum_early / early.len() as u64 / MS,
+        sum_waited / waited.len() as u64 / MS
+    );
+    println!(
+        "scan end → decided, mean: {:.2} ms early vs {:.2} ms waiting ({sooner} of {} scans sooner)",
+        sum_early as f64 / early.len() as f64 / 1e6,
+        sum_waited as f64 / waited.len() as f64 / 1e6,
+        early.len()
+    );
+}
+
+/// A camera that once sent two frames a few ms apart (a burst) gets no
+/// early decision: its next frame could come that soon again.
+#[test]
+fn a_burst_in_the_history_disables_early_decisions() {
+    let mut sync = Synchronizer::new(1, SyncConfig::default()).unwrap();
+    let period = 33_333_333u64;
+    let mut t = 1_000_000_000u64;
+    for seq in 0..30 {
+        sync.push_frame(0, FrameStamp { seq, time_ns: t }).unwrap();
+        t += period;
+    }
+    let newest = t - period;
+    // 5 ms after the newest frame: the next (≥ 33 ms later) cannot be nearer.
+    sync.begin_scan(1, &[newest + 5 * MS]).unwrap();
+    let s = sync.poll(newest + 5 * MS).expect("decided at once");
+    assert_eq!(s.decisions[0].frame.map(|f| f.time_ns), Some(newest));
+    // 20 ms after it: the next frame (~13 ms after the target) is nearer: wait.
+    sync.begin_scan(2, &[newest + 20 * MS]).unwrap();
+    assert_eq!(sync.poll(newest + 20 * MS), None);
+    sync.push_frame(
+        0,
+        FrameStamp {
+            seq: 30,
+            time_ns: t,
+        },
+    )
+    .unwrap();
+    let s = sync.poll(t + 20 * MS).expect("decided when the frame came");
+    assert_eq!(s.decisions[0].frame.map(|f| f.time_ns), Some(t));
+    // A burst: a frame 3 ms after the last one. Now even 5 ms after the
+    // newest means waiting.
+    sync.push_frame(
+        0,
+        FrameStamp {
+            seq: 31,
+            time_ns: t + 3 * MS,
+        },
+    )
+    .unwrap();
+    let newest = t + 3 * MS;
+    sync.begin_scan(3, &[newest + 5 * MS]).unwrap();
+    assert_eq!(
+        sync.poll(newest + 5 * MS),
+        None,
+        "no early decision after a burst"
+    );
+    assert!(sync.next_deadline().is_some());
+}
+
 #[test]
 fn dropped_frames_still_give_nearest_and_flag_late_gaps() {
     let mut rng = Rng(11);

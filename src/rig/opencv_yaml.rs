@@ -41,30 +41,95 @@ fn syntax(line: usize, reason: impl Into<String>) -> IntrinsicsFileError {
 }
 
 fn strip_comment(line: &str) -> &str {
-    // A '#' starts a comment unless it sits inside quotes; calibration
-    // files quote little, so tracking double quotes is enough.
-    let mut quoted = false;
+    // As YAML: a '#' at the start or after white space begins a comment,
+    // unless it sits inside a double-quoted (backslash escapes) or
+    // single-quoted scalar.
+    #[derive(PartialEq)]
+    enum In {
+        Plain,
+        Double,
+        DoubleEscape,
+        Single,
+    }
+    let mut state = In::Plain;
+    let mut prev_space = true;
     for (i, c) in line.char_indices() {
-        match c {
-            '"' => quoted = !quoted,
-            '#' if !quoted => return &line[..i],
-            _ => {}
-        }
+        state = match (state, c) {
+            (In::Plain, '"') => In::Double,
+            (In::Plain, '\'') => In::Single,
+            (In::Plain, '#') if prev_space => return &line[..i],
+            (In::Double, '\\') => In::DoubleEscape,
+            (In::Double, '"') | (In::Single, '\'') => In::Plain,
+            (In::DoubleEscape, _) => In::Double,
+            (s, _) => s,
+        };
+        prev_space = c.is_whitespace();
     }
     line
 }
 
+/// The value of a scalar: double-quoted with YAML's escapes, single-quoted
+/// with `''` for a quote, or plain.
 fn unquote(s: &str) -> String {
     let s = s.trim();
-    if s.len() >= 2
-        && ((s.starts_with('"') && s.ends_with('"')) || (s.starts_with('\'') && s.ends_with('\'')))
-    {
-        s[1..s.len() - 1]
-            .replace("\\\"", "\"")
-            .replace("\\\\", "\\")
-    } else {
-        s.to_string()
+    if s.len() >= 2 && s.starts_with('\'') && s.ends_with('\'') {
+        return s[1..s.len() - 1].replace("''", "'");
     }
+    if !(s.len() >= 2 && s.starts_with('"') && s.ends_with('"')) {
+        return s.to_string();
+    }
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s[1..s.len() - 1].chars();
+    while let Some(c) = chars.next() {
+        if c != '\\' {
+            out.push(c);
+            continue;
+        }
+        let hex = |chars: &mut std::str::Chars<'_>, n: usize| {
+            let digits: String = chars.take(n).collect();
+            u32::from_str_radix(&digits, 16)
+                .ok()
+                .and_then(char::from_u32)
+        };
+        let decoded = match chars.next() {
+            Some('n') => Some('\n'),
+            Some('t') => Some('\t'),
+            Some('r') => Some('\r'),
+            Some('0') => Some('\0'),
+            Some('x') => hex(&mut chars, 2),
+            Some('u') => hex(&mut chars, 4),
+            Some('U') => hex(&mut chars, 8),
+            Some(other) => Some(other),
+            None => None,
+        };
+        // An escape that names no character is kept as written.
+        out.push(decoded.unwrap_or('\u{fffd}'));
+    }
+    out
+}
+
+/// `s` as a double-quoted scalar both OpenCV and [`unquote`] read back.
+fn quote(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '\\' => out.push_str("\\\\"),
+            '"' => out.push_str("\\\""),
+            '\n' => out.push_str("\\n"),
+            '\t' => out.push_str("\\t"),
+            '\r' => out.push_str("\\r"),
+            c if (c as u32) < 0x80 && c.is_control() => {
+                out.push_str(&format!("\\x{:02x}", c as u32))
+            }
+            c if c.is_control() || matches!(c, '\u{feff}' | '\u{fffe}' | '\u{ffff}') => {
+                out.push_str(&format!("\\u{:04x}", c as u32))
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
 }
 
 fn parse_numbers(line: usize, body: &str) -> Result<Vec<f64>, IntrinsicsFileError> {
@@ -305,9 +370,9 @@ fn opencv_matrix(name: &str, rows: usize, cols: usize, data: &[f64]) -> String {
 /// Writes OpenCV FileStorage YAML that `cv::FileStorage` reads
 /// (`fs["camera_matrix"] >> K`).
 pub fn to_opencv_yaml(i: &Intrinsics) -> String {
-    let name = i.camera_name.replace('\\', "\\\\").replace('"', "\\\"");
+    let name = quote(&i.camera_name);
     format!(
-        "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\ncamera_name: \"{name}\"\n{}{}",
+        "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\ncamera_name: {name}\n{}{}",
         i.width,
         i.height,
         opencv_matrix("camera_matrix", 3, 3, &i.k_row_major()),

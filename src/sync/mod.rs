@@ -107,6 +107,11 @@ pub struct SyncConfig {
     /// In streaming mode, the most targets a camera may have waiting; an
     /// older one is decided with what is there when a new one comes.
     pub max_pending: usize,
+    /// Decide a camera without waiting when its frame intervals (99.99 %
+    /// bound, see [`IntervalStats::next_interval_floor_ns`]) show its next
+    /// frame cannot be nearer the target than the newest one. Same choice
+    /// as waiting, made up to half a frame interval sooner.
+    pub early_decision: bool,
 }
 
 impl Default for SyncConfig {
@@ -122,6 +127,7 @@ impl Default for SyncConfig {
             stale_after_ns: 250_000_000,
             delivery_slack_ns: 0,
             max_pending: 4,
+            early_decision: true,
         }
     }
 }

@@ -29,6 +29,18 @@ pub struct IntervalStats {
     pub dropped_in_window: u64,
     /// `(mean + 3.891·std) / 2`, rounded to nanoseconds.
     pub threshold_ns: u64,
+    /// The shortest interval of the window, the excluded ones included.
+    pub min_ns: u64,
+}
+
+impl IntervalStats {
+    /// A bound the next frame interval stays above with 99.99 % confidence:
+    /// `mean − 3.891·std`, and never above the shortest interval seen, so a
+    /// camera that has ever sent a burst gets no early decisions.
+    pub fn next_interval_floor_ns(&self) -> u64 {
+        let floor = (self.mean_ns - Z_9999 * self.std_ns).max(0.0);
+        (floor as u64).min(self.min_ns)
+    }
 }
 
 /// Sliding-window estimator of `(μ + 3.891·σ) / 2` of frame intervals.
@@ -164,6 +176,7 @@ impl ThresholdEstimator {
             accepted: n,
             dropped_in_window: dropped,
             threshold_ns: ((mean + Z_9999 * std) / 2.0).round() as u64,
+            min_ns: self.intervals.iter().copied().min().unwrap_or(0),
         })
     }
 }

@@ -76,7 +76,10 @@ impl CameraTrack {
     /// target exists, since later frames can only be farther. Until then a
     /// future frame could still be nearer, but only one taken before
     /// `target + min(gap of the newest, threshold)`; once that moment (plus
-    /// the delivery slack) has passed, the wait is over. Passing
+    /// the delivery slack) has passed, the wait is over. With
+    /// `early_decision`, it is over at once when the camera's regular
+    /// interval puts its next frame at least as far from the target as the
+    /// newest. Passing
     /// `now = MonoNs::MAX` forces a decision.
     pub(crate) fn decide(&mut self, target: MonoNs, now: MonoNs, config: &SyncConfig) -> Outcome {
         let threshold = self.threshold_ns();
@@ -96,6 +99,7 @@ impl CameraTrack {
                 }
                 return Outcome::Decided(self.missing(target, threshold));
             }
+            (Some(b), None) if config.early_decision && self.next_cannot_be_nearer(b, target) => b,
             (Some(b), None) => {
                 let wait = (target - b.time_ns).min(threshold);
                 let deadline = target.saturating_add(wait).saturating_add(slack);
@@ -134,6 +138,18 @@ impl CameraTrack {
             gap_ns: gap,
             threshold_ns: threshold,
         })
+    }
+
+    /// True when the camera's next frame, given how regularly it has come
+    /// so far, will be at least as far from `target` as `b` is: then waiting
+    /// for it cannot change the decision (ties go to the earlier frame).
+    fn next_cannot_be_nearer(&mut self, b: FrameStamp, target: MonoNs) -> bool {
+        let Some(stats) = self.estimator.stats() else {
+            return false;
+        };
+        let since = target.saturating_sub(b.time_ns);
+        let next_earliest = b.time_ns.saturating_add(stats.next_interval_floor_ns());
+        next_earliest.saturating_sub(target) >= since
     }
 
     fn missing(&self, target: MonoNs, threshold: u64) -> SyncDecision {
