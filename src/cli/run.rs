@@ -175,20 +175,6 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
     p
 }
 
-/// Settings the pipeline does not take yet; said once at start so that an
-/// operator does not believe they apply.
-fn warn_unapplied(p: &PipelineConfig) {
-    // The view stage creates its publishers with `Qos::VIEWS` and does not
-    // read `PipelineConfig::view_qos` yet.
-    if p.stream_views && p.view_qos != Qos::VIEWS {
-        tracing::warn!(
-            "transport.max_view_subscribers = {}: not applied yet, the views keep {}",
-            p.view_qos.max_subscribers,
-            Qos::VIEWS.max_subscribers
-        );
-    }
-}
-
 async fn daemon(
     config: DaemonConfig,
     notifier: Option<Arc<Notifier>>,
@@ -205,7 +191,6 @@ async fn daemon(
         tracing::info!("systemd watchdog: {:.1}s", w.as_secs_f64());
     }
     let pipeline_config = pipeline_config(&config, watchdog);
-    warn_unapplied(&pipeline_config);
 
     let start = Instant::now();
     let (events_tx, events_rx) = crossbeam_channel::bounded::<PipelineEvent>(256);

@@ -293,6 +293,7 @@ pub(super) fn start(
             ViewPublisher::builder()
                 .prefix(&config.prefix)
                 .camera(layout, camera)
+                .qos(config.view_qos)
                 .node_name(&format!("{node}-view{camera}"))
                 .create()?,
         );
