@@ -28,9 +28,16 @@
 //! observed before maps to a host time no earlier than any mapped before.
 //! A refit that would lower the mapping is slewed in at `max_slew_ppm`
 //! (at `settling_slew_ppm` before the estimate has settled) instead of
-//! stepped; both are below 10⁶ ppm, so the mapping keeps advancing. Across a reset (a new [`Mapping::epoch`]) there is no
-//! such guarantee: the old estimate was wrong for the packets that revealed
-//! the step, and the new one may map later packets earlier than those.
+//! stepped; both are below 10⁶ ppm, so the mapping keeps advancing. One
+//! exception, before the estimate has settled: a correction larger than
+//! `settling_early_ns` is stepped. It means the first packets came late
+//! (a host stall at start, or right after a reset) and were mapped as far
+//! off as they were late; the mapping is [`ClockState::Settling`] (or
+//! `Reset`) meanwhile, with that uncertainty.
+//!
+//! Across a reset (a new [`Mapping::epoch`]) there is no such guarantee:
+//! the old estimate was wrong for the packets that revealed the step, and
+//! the new one may map later packets earlier than those.
 
 mod envelope;
 mod step;
@@ -93,9 +100,9 @@ pub struct ClockConfig {
     /// Fastest rate at which a downward correction is slewed in, ppm.
     pub max_slew_ppm: f64,
     /// The same while the estimate is not settled, ppm (below 10⁶, so the
-    /// mapping still advances). Faster: a window that began with packets
-    /// a host stall delayed is corrected by the first on-time ones, and at
-    /// `max_slew_ppm` a 300 ms correction would take 30 s.
+    /// mapping still advances). Faster: the first window is short and its
+    /// first packets may have come late. Corrections larger than
+    /// `settling_early_ns` are stepped then (see the module docs).
     pub settling_slew_ppm: f64,
     /// Largest drift the fit may find, ppm: a line steeper than this (a
     /// window holding a burst that caught up after a stall slopes at
@@ -406,7 +413,8 @@ impl ClockMapper {
         ) else {
             return;
         };
-        let slew_ppm = if self.state() == ClockState::Locked {
+        let settled = self.state() == ClockState::Locked;
+        let slew_ppm = if settled {
             self.config.max_slew_ppm
         } else {
             self.config.settling_slew_ppm
@@ -414,7 +422,12 @@ impl ClockMapper {
         if let (Some(old_fit), Some(join)) = (self.fit, self.newest_t) {
             let old = old_fit.line.offset_at(join) + self.slew.map_or(0.0, |s| s.at(join));
             let drop = old - new_fit.line.offset_at(join);
-            self.slew = (drop > 0.0).then_some(Slew {
+            // Not settled and far off: the window began with packets a
+            // host stall delayed. Slewing that out at any rate that keeps
+            // the mapping advancing would leave every stamp off by about
+            // as much for as long; step it (see the module docs).
+            let step = !settled && drop > self.config.settling_early_ns as f64;
+            self.slew = (drop > 0.0 && !step).then_some(Slew {
                 t_start: join,
                 c0: drop,
                 rate: slew_ppm * 1e-6,
