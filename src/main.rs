@@ -2,6 +2,11 @@
 
 mod cli;
 
+/// See Cargo.toml: glibc's per-thread arenas retained freed memory without
+/// bound in sight; mimalloc keeps RSS near the live heap.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use clap::{Parser, Subcommand};
 
 /// HydraView: synchronized 360° LiDAR + camera fusion.
