@@ -62,6 +62,29 @@ fn camera_frames(
     out
 }
 
+/// Frames of all six cameras from a revolution before `t0` to two after
+/// the last of `scans` scans.
+fn six_cameras(
+    rng: &mut Rng,
+    t0: u64,
+    scans: u64,
+    sigma_ns: f64,
+    drop_p: f64,
+) -> Vec<Vec<FrameStamp>> {
+    (0..CAMS)
+        .map(|_| {
+            camera_frames(
+                rng,
+                t0 - SCAN,
+                t0 + (scans + 2) * SCAN,
+                sigma_ns,
+                drop_p,
+                None,
+            )
+        })
+        .collect()
+}
+
 /// The time the sweep crosses camera `c`'s ROI centre in the scan that ends
 /// at `scan_end`: cameras spread evenly over the revolution.
 fn target(scan_end: u64, c: usize) -> u64 {
@@ -137,18 +160,7 @@ fn jittered_cameras_get_nearest_frame_within_threshold() {
     let mut rng = Rng(7);
     let t0 = 1_000_000_000u64;
     let scans = 60;
-    let frames: Vec<_> = (0..CAMS)
-        .map(|_| {
-            camera_frames(
-                &mut rng,
-                t0 - SCAN,
-                t0 + (scans + 2) * SCAN,
-                1.5e6,
-                0.0,
-                None,
-            )
-        })
-        .collect();
+    let frames = six_cameras(&mut rng, t0, scans, 1.5e6, 0.0);
     let out = run_scans(&frames, 0, scans, t0, SyncConfig::default());
     assert_eq!(out.len(), scans as usize);
     let mut worst_gap = 0u64;
@@ -177,18 +189,7 @@ fn early_decision_picks_what_waiting_picks_sooner() {
     let mut rng = Rng(11);
     let t0 = 1_000_000_000u64;
     let scans = 80;
-    let frames: Vec<_> = (0..CAMS)
-        .map(|_| {
-            camera_frames(
-                &mut rng,
-                t0 - SCAN,
-                t0 + (scans + 2) * SCAN,
-                1.0e6,
-                0.02,
-                None,
-            )
-        })
-        .collect();
+    let frames = six_cameras(&mut rng, t0, scans, 1.0e6, 0.02);
     let config = |early_decision| SyncConfig {
         delivery_slack_ns: 25 * MS,
         early_decision,
@@ -294,18 +295,7 @@ fn dropped_frames_still_give_nearest_and_flag_late_gaps() {
     let mut rng = Rng(11);
     let t0 = 1_000_000_000u64;
     let scans = 80;
-    let frames: Vec<_> = (0..CAMS)
-        .map(|_| {
-            camera_frames(
-                &mut rng,
-                t0 - SCAN,
-                t0 + (scans + 2) * SCAN,
-                1.0e6,
-                0.15,
-                None,
-            )
-        })
-        .collect();
+    let frames = six_cameras(&mut rng, t0, scans, 1.0e6, 0.15);
     let out = run_scans(&frames, 0, scans, t0, SyncConfig::default());
     assert_eq!(out.len(), scans as usize);
     let mut late = 0;

@@ -130,21 +130,6 @@ fn yaml_string(s: &str) -> String {
     if plain {
         s.to_string()
     } else {
-        let mut out = String::with_capacity(s.len() + 2);
-        out.push('"');
-        for c in s.chars() {
-            match c {
-                '\\' => out.push_str("\\\\"),
-                '"' => out.push_str("\\\""),
-                // YAML folds raw line breaks and forbids other control and
-                // non-printable characters in a scalar: escape them all.
-                c if c.is_control() || matches!(c, '\u{feff}' | '\u{fffe}' | '\u{ffff}') => {
-                    out.push_str(&format!("\\U{:08X}", c as u32))
-                }
-                c => out.push(c),
-            }
-        }
-        out.push('"');
-        out
+        super::yaml_text::double_quoted(s)
     }
 }

@@ -13,6 +13,7 @@ mod file;
 pub mod intrinsics;
 pub mod opencv_yaml;
 pub mod validate;
+mod yaml_text;
 
 use std::path::{Path, PathBuf};
 

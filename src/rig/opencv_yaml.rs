@@ -108,30 +108,6 @@ fn unquote(s: &str) -> String {
     out
 }
 
-/// `s` as a double-quoted scalar both OpenCV and [`unquote`] read back.
-fn quote(s: &str) -> String {
-    let mut out = String::with_capacity(s.len() + 2);
-    out.push('"');
-    for c in s.chars() {
-        match c {
-            '\\' => out.push_str("\\\\"),
-            '"' => out.push_str("\\\""),
-            '\n' => out.push_str("\\n"),
-            '\t' => out.push_str("\\t"),
-            '\r' => out.push_str("\\r"),
-            c if (c as u32) < 0x80 && c.is_control() => {
-                out.push_str(&format!("\\x{:02x}", c as u32))
-            }
-            c if c.is_control() || matches!(c, '\u{feff}' | '\u{fffe}' | '\u{ffff}') => {
-                out.push_str(&format!("\\u{:04x}", c as u32))
-            }
-            c => out.push(c),
-        }
-    }
-    out.push('"');
-    out
-}
-
 fn parse_numbers(line: usize, body: &str) -> Result<Vec<f64>, IntrinsicsFileError> {
     body.split(',')
         .map(str::trim)
@@ -370,7 +346,7 @@ fn opencv_matrix(name: &str, rows: usize, cols: usize, data: &[f64]) -> String {
 /// Writes OpenCV FileStorage YAML that `cv::FileStorage` reads
 /// (`fs["camera_matrix"] >> K`).
 pub fn to_opencv_yaml(i: &Intrinsics) -> String {
-    let name = quote(&i.camera_name);
+    let name = super::yaml_text::double_quoted(&i.camera_name);
     format!(
         "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\ncamera_name: {name}\n{}{}",
         i.width,
