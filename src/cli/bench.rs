@@ -86,6 +86,9 @@ struct Figures {
     view_p50_ms: f64,
     view_p99_ms: f64,
     view_max_ms: f64,
+    /// View sample sent → received at the subscriber, p50/p99 ms.
+    view_transport_p50_ms: f64,
+    view_transport_p99_ms: f64,
     views_published: u64,
     publish_p50_ms: f64,
     publish_p99_ms: f64,
@@ -351,6 +354,11 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         .filter(|(swept, _)| *swept >= c0.wall_ns)
         .map(|(_, ms)| ms)
         .collect();
+    let mut view_transport_ms: Vec<f64> = view_lines
+        .iter()
+        .filter(|l| parse_view_sub_line(l).is_some_and(|(swept, _)| swept >= c0.wall_ns))
+        .filter_map(|l| parse_view_transport_ms(l))
+        .collect();
     Ok(Figures {
         label,
         scans_measured: sub_ms.len(),
@@ -361,6 +369,8 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         view_p50_ms: percentile(&mut view_ms, 50.0),
         view_p99_ms: percentile(&mut view_ms, 99.0),
         view_max_ms: percentile(&mut view_ms, 100.0),
+        view_transport_p50_ms: percentile(&mut view_transport_ms, 50.0),
+        view_transport_p99_ms: percentile(&mut view_transport_ms, 99.0),
         views_published: summary.counters.views_published,
         publish_p50_ms: percentile(&mut publish_sorted, 50.0),
         publish_p99_ms: percentile(&mut publish_sorted, 99.0),
@@ -429,6 +439,14 @@ fn parse_view_sub_line(line: &str) -> Option<(u64, f64)> {
         field("swept_ns=")?.parse().ok()?,
         field("latency_ms=")?.parse().ok()?,
     ))
+}
+
+/// Sent → received of a view subscriber line, ms.
+fn parse_view_transport_ms(line: &str) -> Option<f64> {
+    let field = |k: &str| line.split_whitespace().find_map(|w| w.strip_prefix(k));
+    let sent: u64 = field("publish_ns=")?.parse().ok()?;
+    let received: u64 = field("received_ns=")?.parse().ok()?;
+    Some(received.checked_sub(sent)? as f64 / 1e6)
 }
 
 /// A subscriber process whose stdout is read from the start, so a full
@@ -516,6 +534,36 @@ fn table(f: &Figures) -> String {
         },
         "p99 ≤ 3 ms",
     );
+    let stage = |want: hydraview::pipeline::Stage| {
+        f.stages
+            .iter()
+            .find(|(s, _)| *s == want)
+            .map_or("n/a".to_string(), |(_, l)| {
+                format!(
+                    "{:.2} / {:.2} ms",
+                    l.p50_ns as f64 / 1e6,
+                    l.p99_ns as f64 / 1e6
+                )
+            })
+    };
+    s += &row(
+        "… of which sector swept → view decided (waiting for the frame; whole run), p50 / p99",
+        stage(hydraview::pipeline::Stage::ViewWait),
+        "",
+    );
+    s += &row(
+        "… view decided → sent (decode, fusion, send: the daemon's own; whole run), p50 / p99",
+        stage(hydraview::pipeline::Stage::ViewPublish),
+        "",
+    );
+    s += &row(
+        "… view sent → received by the subscriber, p50 / p99",
+        format!(
+            "{:.3} / {:.3} ms",
+            f.view_transport_p50_ms, f.view_transport_p99_ms
+        ),
+        "",
+    );
     s += &row(
         "scan end → published (daemon side), p50 / p99",
         format!("{:.2} / {:.2} ms", f.publish_p50_ms, f.publish_p99_ms),
@@ -583,6 +631,9 @@ mod tests {
         let v = "view cam=0 scan=41 seq=3 status=fresh frame_ns=5 swept_ns=77 received_ns=99 latency_ms=0.812 rgb=00ff depth_px=12";
         assert_eq!(parse_view_sub_line(v), Some((77, 0.812)));
         assert_eq!(parse_view_sub_line("subscribed"), None);
+        let t = "view cam=0 scan=41 seq=3 status=fresh frame_ns=5 swept_ns=77 publish_ns=90 received_ns=99 latency_ms=0.000";
+        assert_eq!(parse_view_transport_ms(t), Some(9e-6));
+        assert_eq!(parse_view_transport_ms(v), None);
         assert_eq!(parse_size("640x480"), Ok((640, 480)));
         assert!(parse_size("640").is_err());
     }

@@ -78,11 +78,12 @@ fn camera_loop(camera: usize, sub: &ViewSubscriber) -> anyhow::Result<()> {
             ),
         };
         let line = format!(
-            "view cam={camera} scan={} seq={} status={status} frame_ns={} swept_ns={} received_ns={} latency_ms={:.3} rgb={rgb:016x} depth_px={depth_px}\n",
+            "view cam={camera} scan={} seq={} status={status} frame_ns={} swept_ns={} publish_ns={} received_ns={} latency_ms={:.3} rgb={rgb:016x} depth_px={depth_px}\n",
             h.scan_seq,
             h.sequence,
             h.camera.frame_time_ns,
             h.swept_ns,
+            h.publish_ns,
             h.swept_ns + view.latency_ns(),
             view.latency_ns() as f64 / 1e6,
         );

@@ -173,16 +173,22 @@ pub enum Stage {
     Fuse,
     /// Scan end → fused sample sent.
     ScanToPublish,
+    /// A camera's sector swept → its view decided (waiting for the frame).
+    ViewWait,
+    /// A view decided → its sample sent (decode, fusion, send).
+    ViewPublish,
 }
 
 impl Stage {
     /// Every stage, in pipeline order.
-    pub const ALL: [Stage; 5] = [
+    pub const ALL: [Stage; 7] = [
         Stage::ScanToSync,
         Stage::ScanToDecided,
         Stage::Decode,
         Stage::Fuse,
         Stage::ScanToPublish,
+        Stage::ViewWait,
+        Stage::ViewPublish,
     ];
 
     /// Short name for logs and CSV.
@@ -193,6 +199,8 @@ impl Stage {
             Stage::Decode => "decode",
             Stage::Fuse => "fuse",
             Stage::ScanToPublish => "scan_to_publish",
+            Stage::ViewWait => "view_wait",
+            Stage::ViewPublish => "view_publish",
         }
     }
 

@@ -25,7 +25,7 @@ use velodyne::Point;
 use super::channels::{bounded, DropSender, Overflow};
 use super::fuse_stage::{zero_layers, CameraCtx};
 use super::sources::{FrameMsg, SectorTap};
-use super::stats::{Counter, PipelineStats};
+use super::stats::{Counter, PipelineStats, Stage};
 use super::{PipelineConfig, PipelineError};
 use crate::fusion::{fuse_camera_with, DepthClear, FuseOptions, FusedLayout};
 use crate::projection::CameraModel;
@@ -133,6 +133,8 @@ impl ViewStage {
             let Some(swept) = q.pop_front() else {
                 continue;
             };
+            self.stats
+                .record(Stage::ViewWait, now.saturating_sub(swept.end_ns));
             match self.publish(&d, &swept) {
                 Ok(_) => self.stats.bump(Counter::views_published),
                 Err(e) => {
@@ -144,6 +146,7 @@ impl ViewStage {
     }
 
     fn publish(&mut self, d: &SectorDecision, swept: &Swept) -> Result<SyncStatus, TransportError> {
+        let decided_ns = monotonic_ns();
         let cam = d.decision.camera;
         let (Some(publisher), Some(ctx)) = (self.publishers.get(cam), self.cameras.get(cam)) else {
             return Ok(SyncStatus::Missing);
@@ -202,6 +205,10 @@ impl ViewStage {
         }
         sample.set_decision(&decision)?;
         sample.send()?;
+        self.stats.record(
+            Stage::ViewPublish,
+            monotonic_ns().saturating_sub(decided_ns),
+        );
         Ok(decision.status)
     }
 
