@@ -151,6 +151,21 @@ where
         self.sequence.fetch_add(1, Ordering::Relaxed)
     }
 
+    /// Stamps the header's sequence number and send time, then
+    /// [`send`](Self::send)s.
+    pub(crate) fn send_stamped(
+        &self,
+        mut sample: SampleMut<IpcService, [P], H>,
+    ) -> Result<usize, TransportError>
+    where
+        H: Stamped,
+    {
+        sample
+            .user_header_mut()
+            .stamp(self.next_sequence(), super::monotonic_now_ns());
+        self.send(sample)
+    }
+
     /// Sends a sample and wakes the listeners; returns the subscribers
     /// that received it.
     pub(crate) fn send(
@@ -175,3 +190,26 @@ where
         )
     }
 }
+
+/// A user header that carries a sequence number and its send time.
+pub(crate) trait Stamped {
+    /// Sets both just before the send.
+    fn stamp(&mut self, sequence: u64, publish_ns: u64);
+}
+
+macro_rules! impl_stamped {
+    ($($header:ty),*) => {$(
+        impl Stamped for $header {
+            fn stamp(&mut self, sequence: u64, publish_ns: u64) {
+                self.sequence = sequence;
+                self.publish_ns = publish_ns;
+            }
+        }
+    )*};
+}
+
+impl_stamped!(
+    super::header::FusedHeader,
+    super::header::PointsHeader,
+    super::header::ViewHeader
+);

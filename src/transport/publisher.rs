@@ -13,19 +13,90 @@ use super::channel::Channel;
 use super::cleanup::{CleanupReport, NodeOptions};
 use super::header::{FusedHeader, PointsHeader, ViewHeader, MAX_CAMERAS, MAX_LAYERS};
 use super::{
-    fused_service_name, monotonic_now_ns, points_service_name, view_service_name, IpcService, Qos,
-    TransportError, DEFAULT_PREFIX,
+    fused_service_name, points_service_name, view_service_name, IpcService, Qos, TransportError,
+    DEFAULT_PREFIX,
 };
 use crate::fusion::{CameraLayersMut, ColoredPoint, FusedLayout};
 use crate::sync::SyncDecision;
 
+/// The options every publisher builder has, over a `service:
+/// ServiceOptions` field; `$qos` and `$node` name the defaults in the docs.
+macro_rules! service_options {
+    ($qos:literal, $node:literal) => {
+        /// The service prefix (default `hydraview`).
+        pub fn prefix(mut self, prefix: &str) -> Self {
+            self.service.prefix = prefix.to_owned();
+            self
+        }
+
+        #[doc = concat!("Limits of the service (default [`", $qos, "`]).")]
+        pub fn qos(mut self, qos: Qos) -> Self {
+            self.service.qos = qos;
+            self
+        }
+
+        #[doc = concat!("The iceoryx2 node name (default `", $node, "`).")]
+        pub fn node_name(mut self, name: &str) -> Self {
+            self.service.node.name = name.to_owned();
+            self
+        }
+
+        /// Let iceoryx2 catch SIGINT/SIGTERM (default off: the pipeline does).
+        pub fn handle_signals(mut self, on: bool) -> Self {
+            self.service.node.handle_signals = on;
+            self
+        }
+    };
+}
+
+/// What every publisher reports about its service, over a `channel` field.
+macro_rules! service_accessors {
+    () => {
+        /// The QoS the service was opened with.
+        pub fn qos(&self) -> Qos {
+            self.channel.qos
+        }
+
+        /// The service name.
+        pub fn service_name(&self) -> &str {
+            &self.channel.service_name
+        }
+
+        /// What the cleanup at creation removed.
+        pub fn cleanup_report(&self) -> CleanupReport {
+            self.channel.cleanup
+        }
+
+        /// Shared memory of this publisher's samples, bytes.
+        pub fn shared_memory_bytes(&self) -> u64 {
+            self.channel.shared_memory_bytes()
+        }
+    };
+}
+
+/// Prefix, QoS and node of a service being built.
+#[derive(Clone, Debug)]
+struct ServiceOptions {
+    prefix: String,
+    qos: Qos,
+    node: NodeOptions,
+}
+
+impl ServiceOptions {
+    fn new(qos: Qos, node: &str) -> ServiceOptions {
+        ServiceOptions {
+            prefix: DEFAULT_PREFIX.to_owned(),
+            qos,
+            node: NodeOptions::named(node),
+        }
+    }
+}
+
 /// Builder of a [`FusedPublisher`].
 #[derive(Clone, Debug)]
 pub struct FusedPublisherBuilder {
-    prefix: String,
+    service: ServiceOptions,
     layout: Option<FusedLayout>,
-    qos: Qos,
-    node: NodeOptions,
 }
 
 /// Publisher of `<prefix>/fused`: one sample per scan holding every
@@ -43,11 +114,7 @@ pub struct FusedSample<'a> {
 }
 
 impl FusedPublisherBuilder {
-    /// The service prefix (default `hydraview`).
-    pub fn prefix(mut self, prefix: &str) -> Self {
-        self.prefix = prefix.to_owned();
-        self
-    }
+    service_options!("Qos::FRAMES", "hydraview-fused");
 
     /// The layout of every frame: cameras clockwise and their layers.
     pub fn cameras(mut self, layout: &FusedLayout) -> Self {
@@ -55,29 +122,11 @@ impl FusedPublisherBuilder {
         self
     }
 
-    /// Limits of the service (default [`Qos::FRAMES`]).
-    pub fn qos(mut self, qos: Qos) -> Self {
-        self.qos = qos;
-        self
-    }
-
-    /// The iceoryx2 node name (default `hydraview-fused`).
-    pub fn node_name(mut self, name: &str) -> Self {
-        self.node.name = name.to_owned();
-        self
-    }
-
-    /// Let iceoryx2 catch SIGINT/SIGTERM (default off: the pipeline does).
-    pub fn handle_signals(mut self, on: bool) -> Self {
-        self.node.handle_signals = on;
-        self
-    }
-
     /// Removes stale resources of dead processes, opens or creates the
     /// service and its event service, and creates the publisher with
     /// samples of exactly the layout's size.
     pub fn create(self) -> Result<FusedPublisher, TransportError> {
-        let service = fused_service_name(&self.prefix);
+        let service = fused_service_name(&self.service.prefix);
         let layout = self.layout.ok_or(TransportError::Missing {
             what: "FusedPublisher",
             setting: "cameras",
@@ -89,7 +138,8 @@ impl FusedPublisherBuilder {
             max_cameras: MAX_CAMERAS,
             max_layers: MAX_LAYERS,
         })?;
-        let channel = Channel::open(&self.node, service, self.qos, layout.total_size())?;
+        let o = &self.service;
+        let channel = Channel::open(&o.node, service, o.qos, layout.total_size())?;
         Ok(FusedPublisher {
             channel,
             layout,
@@ -102,10 +152,8 @@ impl FusedPublisher {
     /// A builder with the defaults.
     pub fn builder() -> FusedPublisherBuilder {
         FusedPublisherBuilder {
-            prefix: DEFAULT_PREFIX.to_owned(),
+            service: ServiceOptions::new(Qos::FRAMES, "hydraview-fused"),
             layout: None,
-            qos: Qos::FRAMES,
-            node: NodeOptions::named("hydraview-fused"),
         }
     }
 
@@ -124,25 +172,7 @@ impl FusedPublisher {
         &self.layout
     }
 
-    /// The service name.
-    pub fn service_name(&self) -> &str {
-        &self.channel.service_name
-    }
-
-    /// What the cleanup at creation removed.
-    pub fn cleanup_report(&self) -> CleanupReport {
-        self.channel.cleanup
-    }
-
-    /// The QoS the service was opened with.
-    pub fn qos(&self) -> Qos {
-        self.channel.qos
-    }
-
-    /// Shared memory of this publisher's samples, bytes.
-    pub fn shared_memory_bytes(&self) -> u64 {
-        self.channel.shared_memory_bytes()
-    }
+    service_accessors!();
 }
 
 impl FusedSample<'_> {
@@ -230,22 +260,16 @@ impl FusedSample<'_> {
 
     /// Stamps the sequence number and `publish_ns`, sends, and wakes the
     /// subscribers' listeners. Returns how many subscribers got the frame.
-    pub fn send(mut self) -> Result<usize, TransportError> {
-        let channel = &self.publisher.channel;
-        let h = self.sample.user_header_mut();
-        h.sequence = channel.next_sequence();
-        h.publish_ns = monotonic_now_ns();
-        channel.send(self.sample)
+    pub fn send(self) -> Result<usize, TransportError> {
+        self.publisher.channel.send_stamped(self.sample)
     }
 }
 
 /// Builder of a [`PointsPublisher`].
 #[derive(Clone, Debug)]
 pub struct PointsPublisherBuilder {
-    prefix: String,
+    service: ServiceOptions,
     max_points: usize,
-    qos: Qos,
-    node: NodeOptions,
 }
 
 /// Publisher of `<prefix>/points`: the colored cloud of each scan.
@@ -260,11 +284,7 @@ pub struct PointsSample<'a> {
 }
 
 impl PointsPublisherBuilder {
-    /// The service prefix (default `hydraview`).
-    pub fn prefix(mut self, prefix: &str) -> Self {
-        self.prefix = prefix.to_owned();
-        self
-    }
+    service_options!("Qos::POINTS", "hydraview-points");
 
     /// The most points one scan may publish (default 65 536: a VLP-16
     /// scan is ~29 000 points, those inside two overlapping cameras count
@@ -274,23 +294,12 @@ impl PointsPublisherBuilder {
         self
     }
 
-    /// Limits of the service (default [`Qos::POINTS`]).
-    pub fn qos(mut self, qos: Qos) -> Self {
-        self.qos = qos;
-        self
-    }
-
-    /// The iceoryx2 node name (default `hydraview-points`).
-    pub fn node_name(mut self, name: &str) -> Self {
-        self.node.name = name.to_owned();
-        self
-    }
-
     /// Opens or creates the service and creates the publisher.
     pub fn create(self) -> Result<PointsPublisher, TransportError> {
-        let service = points_service_name(&self.prefix);
+        let o = &self.service;
+        let service = points_service_name(&o.prefix);
         Ok(PointsPublisher {
-            channel: Channel::open(&self.node, service, self.qos, self.max_points)?,
+            channel: Channel::open(&o.node, service, o.qos, self.max_points)?,
         })
     }
 }
@@ -299,10 +308,8 @@ impl PointsPublisher {
     /// A builder with the defaults.
     pub fn builder() -> PointsPublisherBuilder {
         PointsPublisherBuilder {
-            prefix: DEFAULT_PREFIX.to_owned(),
+            service: ServiceOptions::new(Qos::POINTS, "hydraview-points"),
             max_points: 65_536,
-            qos: Qos::POINTS,
-            node: NodeOptions::named("hydraview-points"),
         }
     }
 
@@ -343,20 +350,7 @@ impl PointsPublisher {
         self.channel.max_len
     }
 
-    /// The QoS the service was opened with.
-    pub fn qos(&self) -> Qos {
-        self.channel.qos
-    }
-
-    /// The service name.
-    pub fn service_name(&self) -> &str {
-        &self.channel.service_name
-    }
-
-    /// Shared memory of this publisher's samples, bytes.
-    pub fn shared_memory_bytes(&self) -> u64 {
-        self.channel.shared_memory_bytes()
-    }
+    service_accessors!();
 }
 
 impl PointsSample<'_> {
@@ -374,23 +368,17 @@ impl PointsSample<'_> {
     }
 
     /// Stamps sequence and time, sends, wakes the listeners.
-    pub fn send(mut self) -> Result<usize, TransportError> {
-        let channel = &self.publisher.channel;
-        let h = self.sample.user_header_mut();
-        h.sequence = channel.next_sequence();
-        h.publish_ns = monotonic_now_ns();
-        channel.send(self.sample)
+    pub fn send(self) -> Result<usize, TransportError> {
+        self.publisher.channel.send_stamped(self.sample)
     }
 }
 
 /// Builder of a [`ViewPublisher`].
 #[derive(Clone, Debug)]
 pub struct ViewPublisherBuilder {
-    prefix: String,
+    service: ServiceOptions,
     layout: Option<FusedLayout>,
     camera: usize,
-    qos: Qos,
-    node: NodeOptions,
 }
 
 /// Publisher of `<prefix>/view/<i>`: camera `i`'s layers, sent as soon as
@@ -409,11 +397,7 @@ pub struct ViewSample<'a> {
 }
 
 impl ViewPublisherBuilder {
-    /// The service prefix (default `hydraview`).
-    pub fn prefix(mut self, prefix: &str) -> Self {
-        self.prefix = prefix.to_owned();
-        self
-    }
+    service_options!("Qos::VIEWS", "hydraview-view-<i>");
 
     /// The fused layout and which of its cameras this view publishes.
     pub fn camera(mut self, layout: &FusedLayout, camera: usize) -> Self {
@@ -422,21 +406,9 @@ impl ViewPublisherBuilder {
         self
     }
 
-    /// Limits of the service (default [`Qos::VIEWS`]).
-    pub fn qos(mut self, qos: Qos) -> Self {
-        self.qos = qos;
-        self
-    }
-
-    /// The iceoryx2 node name (default `hydraview-view-<i>`).
-    pub fn node_name(mut self, name: &str) -> Self {
-        self.node.name = name.to_owned();
-        self
-    }
-
     /// Opens or creates the service and creates the publisher.
     pub fn create(mut self) -> Result<ViewPublisher, TransportError> {
-        let service = view_service_name(&self.prefix, self.camera);
+        let service = view_service_name(&self.service.prefix, self.camera);
         let layout = self.layout.ok_or(TransportError::Missing {
             what: "ViewPublisher",
             setting: "camera",
@@ -465,10 +437,11 @@ impl ViewPublisherBuilder {
                 max_cameras: MAX_CAMERAS,
                 max_layers: MAX_LAYERS,
             })?;
-        if self.node.name.is_empty() {
-            self.node.name = format!("hydraview-view-{}", self.camera);
+        let o = &mut self.service;
+        if o.node.name.is_empty() {
+            o.node.name = format!("hydraview-view-{}", self.camera);
         }
-        let channel = Channel::open(&self.node, service, self.qos, own.total_size())?;
+        let channel = Channel::open(&o.node, service, o.qos, own.total_size())?;
         Ok(ViewPublisher {
             channel,
             layout: own,
@@ -481,11 +454,9 @@ impl ViewPublisher {
     /// A builder with the defaults; `camera` must be set.
     pub fn builder() -> ViewPublisherBuilder {
         ViewPublisherBuilder {
-            prefix: DEFAULT_PREFIX.to_owned(),
+            service: ServiceOptions::new(Qos::VIEWS, ""),
             layout: None,
             camera: 0,
-            qos: Qos::VIEWS,
-            node: NodeOptions::named(""),
         }
     }
 
@@ -520,20 +491,7 @@ impl ViewPublisher {
         &self.layout
     }
 
-    /// The QoS the service was opened with.
-    pub fn qos(&self) -> Qos {
-        self.channel.qos
-    }
-
-    /// The service name.
-    pub fn service_name(&self) -> &str {
-        &self.channel.service_name
-    }
-
-    /// Shared memory of this publisher's samples, bytes.
-    pub fn shared_memory_bytes(&self) -> u64 {
-        self.channel.shared_memory_bytes()
-    }
+    service_accessors!();
 }
 
 impl ViewSample<'_> {
@@ -578,11 +536,7 @@ impl ViewSample<'_> {
     }
 
     /// Stamps sequence and time, sends, wakes the listeners.
-    pub fn send(mut self) -> Result<usize, TransportError> {
-        let channel = &self.publisher.channel;
-        let h = self.sample.user_header_mut();
-        h.sequence = channel.next_sequence();
-        h.publish_ns = monotonic_now_ns();
-        channel.send(self.sample)
+    pub fn send(self) -> Result<usize, TransportError> {
+        self.publisher.channel.send_stamped(self.sample)
     }
 }
