@@ -67,18 +67,7 @@ impl Synchronizer {
         camera: usize,
         mode: ThresholdMode,
     ) -> Result<(), SyncError> {
-        if let ThresholdMode::FixedNs(0) = mode {
-            return Err(SyncError::InvalidConfig {
-                field: "threshold",
-                reason: "a fixed threshold must be > 0",
-            });
-        }
-        let cameras = self.tracks.len();
-        self.tracks
-            .get_mut(camera)
-            .ok_or(SyncError::NoSuchCamera { camera, cameras })?
-            .set_mode(mode);
-        Ok(())
+        track::set_threshold_mode(&mut self.tracks, camera, mode)
     }
 
     /// Stores a frame of `camera`. Frames must come in time order per camera.

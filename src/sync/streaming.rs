@@ -71,14 +71,7 @@ impl StreamingSync {
         camera: usize,
         mode: ThresholdMode,
     ) -> Result<(), SyncError> {
-        if let ThresholdMode::FixedNs(0) = mode {
-            return Err(SyncError::InvalidConfig {
-                field: "threshold",
-                reason: "a fixed threshold must be > 0",
-            });
-        }
-        self.track_mut(camera)?.set_mode(mode);
-        Ok(())
+        track::set_threshold_mode(&mut self.tracks, camera, mode)
     }
 
     /// Stores a frame of `camera`. Frames must come in time order per camera.
@@ -188,12 +181,5 @@ impl StreamingSync {
     /// Interval statistics of a camera, once enough frames were seen.
     pub fn interval_stats(&mut self, camera: usize) -> Option<IntervalStats> {
         self.tracks.get_mut(camera)?.estimator_mut().stats()
-    }
-
-    fn track_mut(&mut self, camera: usize) -> Result<&mut CameraTrack, SyncError> {
-        let cameras = self.tracks.len();
-        self.tracks
-            .get_mut(camera)
-            .ok_or(SyncError::NoSuchCamera { camera, cameras })
     }
 }

@@ -192,3 +192,23 @@ pub(crate) fn push_frame(
     track.push(frame);
     Ok(())
 }
+
+/// Sets one camera's threshold rule, refusing a fixed threshold of zero.
+pub(crate) fn set_threshold_mode(
+    tracks: &mut [CameraTrack],
+    camera: usize,
+    mode: ThresholdMode,
+) -> Result<(), super::SyncError> {
+    if let ThresholdMode::FixedNs(0) = mode {
+        return Err(super::SyncError::InvalidConfig {
+            field: "threshold",
+            reason: "a fixed threshold must be > 0",
+        });
+    }
+    let cameras = tracks.len();
+    tracks
+        .get_mut(camera)
+        .ok_or(super::SyncError::NoSuchCamera { camera, cameras })?
+        .set_mode(mode);
+    Ok(())
+}
