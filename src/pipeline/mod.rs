@@ -27,6 +27,7 @@
 
 mod accounting;
 mod channels;
+mod clocked;
 mod fuse_stage;
 pub mod ratelimit;
 mod record;

@@ -211,7 +211,9 @@ pub(super) async fn start(
     })?;
     threads.push((
         "hv-sync",
-        sources::spawn("hv-sync", move || sync.run(scan_rx, frame_rx))?,
+        sources::spawn("hv-sync", move || {
+            super::clocked::run(sync, scan_rx, frame_rx)
+        })?,
     ));
 
     let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();

@@ -6,13 +6,11 @@
 
 use std::collections::VecDeque;
 use std::sync::Arc;
-use std::time::Duration;
 
-use crossbeam_channel::{never, select, Receiver};
 use velodyne::scan::Scan;
-use velodyne::udp::monotonic_ns;
 
 use super::channels::DropSender;
+use super::clocked::ClockedStage;
 use super::fuse_stage::FuseJob;
 use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
 use super::sources::{FrameMsg, ScanMsg};
@@ -21,9 +19,6 @@ use crate::rig::Rig;
 use crate::roi::{Roi, DEFAULT_DEPTH_M};
 use crate::sync::{SyncConfig, SyncError, SyncStatus, Synchronizer};
 use crate::toi::{measured_crossing_ns, nominal_toi_ns, DEFAULT_HALF_WINDOW_DEG};
-
-/// Longest wait without a deadline: bounds how late a stop is seen.
-const IDLE_WAIT: Duration = Duration::from_millis(100);
 
 /// Algorithm 1 around the pure synchronizer.
 pub(super) struct SyncStage {
@@ -142,34 +137,24 @@ impl SyncStage {
     pub fn next_deadline(&mut self) -> Option<u64> {
         self.sync.next_deadline()
     }
+}
 
-    /// Runs on the clock until the scan channel closes; then decides what
-    /// is left with the frames there are.
-    pub fn run(mut self, scans: Receiver<ScanMsg>, frames: Receiver<FrameMsg>) {
-        let mut frames = frames;
-        loop {
-            let now = monotonic_ns();
-            self.poll(now);
-            let wait = match self.next_deadline() {
-                Some(d) => Duration::from_nanos(d.saturating_sub(now)).min(IDLE_WAIT),
-                None => IDLE_WAIT,
-            };
-            select! {
-                recv(scans) -> m => match m {
-                    Ok(scan) => self.on_scan(scan, monotonic_ns()),
-                    Err(_) => break,
-                },
-                recv(frames) -> m => match m {
-                    Ok(f) => self.on_frame(f),
-                    Err(_) => frames = never(),
-                },
-                default(wait) => {}
-            }
-        }
-        // Frames still queued may settle the last scan.
-        for f in frames.try_iter() {
-            self.on_frame(f);
-        }
-        self.poll(u64::MAX);
+impl ClockedStage for SyncStage {
+    type Input = ScanMsg;
+
+    fn on_input(&mut self, scan: ScanMsg, now: u64) {
+        self.on_scan(scan, now);
+    }
+
+    fn on_frame(&mut self, frame: FrameMsg) {
+        SyncStage::on_frame(self, frame);
+    }
+
+    fn poll(&mut self, now: u64) {
+        SyncStage::poll(self, now);
+    }
+
+    fn next_deadline(&mut self) -> Option<u64> {
+        SyncStage::next_deadline(self)
     }
 }

@@ -13,16 +13,15 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 use camera::FrameRing;
 use velodyne::stream::LidarStream;
 
-use crossbeam_channel::{never, select, Receiver};
 use velodyne::udp::monotonic_ns;
 use velodyne::Point;
 
 use super::channels::{bounded, DropSender, Overflow};
+use super::clocked::ClockedStage;
 use super::fuse_stage::{zero_layers, CameraCtx};
 use super::sources::{FrameMsg, SectorTap};
 use super::stats::{Counter, PipelineStats, Stage};
@@ -33,9 +32,6 @@ use crate::roi::{Roi, DEFAULT_DEPTH_M};
 use crate::sync::{SectorDecision, StreamingSync, SyncConfig, SyncError, SyncStatus};
 use crate::toi::{measured_crossing_ns, DEFAULT_HALF_WINDOW_DEG};
 use crate::transport::{TransportError, ViewPublisher};
-
-/// Longest wait without a deadline: bounds how late a stop is seen.
-const IDLE_WAIT: Duration = Duration::from_millis(100);
 
 /// One camera's sector swept, with its points.
 pub(super) struct SectorMsg {
@@ -211,34 +207,25 @@ impl ViewStage {
         );
         Ok(decision.status)
     }
+}
 
-    /// Runs on the clock until the sector channel closes; then decides
-    /// what is left with the frames there are.
-    pub fn run(mut self, sectors: Receiver<SectorMsg>, frames: Receiver<FrameMsg>) {
-        let mut frames = frames;
-        loop {
-            let now = monotonic_ns();
-            self.poll(now);
-            let wait = match self.sync.next_deadline() {
-                Some(d) => Duration::from_nanos(d.saturating_sub(now)).min(IDLE_WAIT),
-                None => IDLE_WAIT,
-            };
-            select! {
-                recv(sectors) -> m => match m {
-                    Ok(s) => self.on_sector(s),
-                    Err(_) => break,
-                },
-                recv(frames) -> m => match m {
-                    Ok(f) => self.on_frame(f),
-                    Err(_) => frames = never(),
-                },
-                default(wait) => {}
-            }
-        }
-        for f in frames.try_iter() {
-            self.on_frame(f);
-        }
-        self.poll(u64::MAX);
+impl ClockedStage for ViewStage {
+    type Input = SectorMsg;
+
+    fn on_input(&mut self, sector: SectorMsg, _now: u64) {
+        self.on_sector(sector);
+    }
+
+    fn on_frame(&mut self, frame: FrameMsg) {
+        ViewStage::on_frame(self, frame);
+    }
+
+    fn poll(&mut self, now: u64) {
+        ViewStage::poll(self, now);
+    }
+
+    fn next_deadline(&mut self) -> Option<u64> {
+        self.sync.next_deadline()
     }
 }
 
@@ -354,7 +341,9 @@ pub(super) fn start(
     );
     threads.push((
         "hv-views",
-        super::sources::spawn("hv-views", move || stage.run(sector_rx, frame_rx))?,
+        super::sources::spawn("hv-views", move || {
+            super::clocked::run(stage, sector_rx, frame_rx)
+        })?,
     ));
     Ok(Some(Views {
         frames: frame_tx,
