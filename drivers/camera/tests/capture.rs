@@ -37,7 +37,10 @@ fn mode() -> ModeRequest {
 
 fn settings(name: &str) -> CaptureSettings {
     let mut s = CaptureSettings::new(name, STAMP);
-    s.stall_timeout = Duration::from_millis(300);
+    // Only a test about stalls may see one: with 300 ms, a loaded machine
+    // (CI) sometimes paused a test that long between its frames and the
+    // camera was reopened under it. The stall test sets its own.
+    s.stall_timeout = Duration::from_secs(60);
     s.backoff = BackoffConfig {
         initial: Duration::from_millis(10),
         max: Duration::from_millis(40),
