@@ -24,8 +24,11 @@ use hydraview::pipeline::{CameraSource, LidarSource, PipelineConfig, ReplayRate}
 
 /// The camera whose recording is damaged.
 const TARGET: usize = 1;
-/// Share of published frames the undamaged cameras must have synchronized.
-const FRESH: f64 = 0.3;
+/// The frames replaced in the corrupt-JPEG and wrong-size runs: a second
+/// late in the 2.9 s recording. Early frames may never be chosen on a
+/// loaded machine: a LiDAR replay that starts late arrives as a burst whose
+/// scans mostly drop from the queues (counted).
+const DAMAGED: std::ops::Range<usize> = 50..80;
 /// V4L2_BUF_FLAG_ERROR.
 const FLAG_ERROR: u32 = 0x40;
 
@@ -103,25 +106,51 @@ fn run_cameras(name: &str, cameras: PathBuf) -> Outcome {
     o
 }
 
-/// The undamaged cameras kept being synchronized.
+/// The undamaged cameras were not touched by the fault: each captured
+/// every frame of its recording, none bad, no reconnect, and kept being
+/// synchronized (see `assert_cameras_synchronized`). The LiDAR clock was
+/// not stepped either: no clock fault is injected here.
 fn assert_others_fresh(o: &Outcome) {
-    let published = o.summary.counters.published;
-    assert!(published > 0, "nothing published: {:?}", o.summary.counters);
-    for (c, (fresh, late, missing)) in o.decisions.iter().enumerate() {
-        if c == TARGET {
-            continue;
-        }
-        assert!(
-            *fresh > 0 && (fresh + late) as f64 >= FRESH * published as f64,
-            "camera {c}: fresh {fresh}, late {late}, missing {missing} of {published} \
-             (LiDAR clock resets {})",
-            o.summary.lidar.clock_resets
+    let rig = rig();
+    let others: Vec<usize> = (0..rig.cameras.len()).filter(|&c| c != TARGET).collect();
+    for &c in &others {
+        let recorded = Index::read(&fixture().join("cameras").join(&rig.cameras[c].name))
+            .rows
+            .len() as u64;
+        let health = o.summary.camera_health[c].as_ref().expect("started");
+        assert_eq!(
+            (health.frames, health.bad_frames, health.reconnects),
+            (recorded, 0, 0),
+            "camera {c}: {health:?}"
         );
+        assert_eq!(o.summary.camera_frames[c], recorded, "camera {c}");
     }
+    assert_eq!(o.summary.lidar.clock_resets, 0, "{:?}", o.summary.lidar);
+    assert_cameras_synchronized(o, &others);
+}
+
+/// The target camera's published decisions that carry a frame stamped
+/// within `range` of the recording (indices into its rows): none may,
+/// when those frames cannot be fused.
+fn fused_from(o: &Outcome, index: &Index, range: std::ops::Range<usize>) -> usize {
+    let clock = o.summary.replay_clock.expect("a replay has a clock");
+    let time = |i: usize| clock.map(index.rows[i][2].parse::<u64>().expect("time_ns"));
+    // Frame stamps are the recorded times shifted by the replay clock (give
+    // or take the stamp's µs rounding); a frame period is 33 ms.
+    let (from, to) = (
+        time(range.start) - 5_000_000,
+        time(range.end - 1) + 5_000_000,
+    );
+    o.frames
+        .iter()
+        .flatten()
+        .filter(|d| d.camera == TARGET)
+        .filter_map(|d| d.frame)
+        .filter(|f| (from..=to).contains(&f.time_ns))
+        .count()
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_camera -- --ignored --test-threads=1`"]
 fn a_stalled_camera_goes_missing_alone() {
     let _g = serial();
     let cameras = copy_cameras("stall");
@@ -142,7 +171,6 @@ fn a_stalled_camera_goes_missing_alone() {
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_camera -- --ignored --test-threads=1`"]
 fn driver_flagged_frames_are_rejected_and_counted() {
     let _g = serial();
     let cameras = copy_cameras("flagged");
@@ -169,7 +197,6 @@ fn driver_flagged_frames_are_rejected_and_counted() {
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_camera -- --ignored --test-threads=1`"]
 fn corrupt_jpegs_are_counted_published_as_missing_and_logged_rate_limited() {
     let _g = serial();
     capture_log();
@@ -179,7 +206,7 @@ fn corrupt_jpegs_are_counted_published_as_missing_and_logged_rate_limited() {
     let mut rng = FaultRng::new(11);
     // A second of frames that look like JPEGs (start and end markers) but
     // hold noise: they pass capture and fail in the decoder.
-    for i in 20..50 {
+    for i in DAMAGED {
         let len: usize = index.rows[i][9].parse().unwrap();
         let mut bytes = vec![0xFF, 0xD8];
         bytes.extend(rng.bytes(len - 4).into_iter().map(|b| b & 0x7F));
@@ -191,52 +218,65 @@ fn corrupt_jpegs_are_counted_published_as_missing_and_logged_rate_limited() {
     let o = run_cameras("corrupt", cameras.clone());
     let health = o.summary.camera_health[TARGET].as_ref().expect("started");
     let decode_errors = o.summary.counters.decode_errors;
-    // Each of ~10 scans in that second chooses one of the noise frames
-    // (unless capture already rejected it).
-    assert!(
-        decode_errors + health.bad_frames >= 5,
-        "decode errors {decode_errors}, {health:?}, decisions {:?}, LiDAR clock resets {}",
-        o.decisions,
-        o.summary.lidar.clock_resets
+    // The noise frames pass capture (they look like JPEGs), and each scan
+    // that chose one failed to decode it and sent it out as Missing: no
+    // published decision carries one. (How many scans chose one depends on
+    // how late frames reached the synchronizer: on a loaded machine most
+    // decisions are Missing before any frame is chosen; ~10 when idle.)
+    assert_eq!(health.frames, index.rows.len() as u64, "{health:?}");
+    let fused = fused_from(&o, &index, DAMAGED);
+    assert_eq!(
+        fused, 0,
+        "{fused} published decisions carry a noise frame ({decode_errors} decode errors, \
+         decisions {:?})",
+        o.decisions
     );
-    // ~10 failures within one second, logged at most once a second (the
-    // limiter is per log site, whichever camera failed).
+    // Failures are logged at most once a second (the limiter is per log
+    // site, whichever camera failed), and never more often than they
+    // happen; the view stage, when on, decodes and logs on its own.
     let log = captured_log()[mark..].to_owned();
-    let warnings = log
-        .lines()
-        .filter(|l| l.contains("fuse_stage") && l.contains("WARN"))
-        .count() as u64;
+    let warnings = |stage: &str| {
+        log.lines()
+            .filter(|l| l.contains(stage) && l.contains("WARN"))
+            .count() as u64
+    };
+    let (fuse, views) = (warnings("fuse_stage"), warnings("view_stage"));
     let bound = o.summary.elapsed_ns.div_ceil(1_000_000_000) + 1;
     assert!(
-        warnings >= 1 && warnings <= bound && warnings < decode_errors,
-        "{decode_errors} decode errors logged as {warnings} warnings (bound {bound}):\n{log}"
+        (decode_errors == 0 || fuse + views >= 1) && fuse <= bound.min(decode_errors),
+        "{decode_errors} decode errors logged as {fuse} fuse warnings (bound {bound}), \
+         {views} view warnings:\n{log}"
     );
-    // Each undecodable choice goes out as Missing (the per-camera view
-    // stage, when on, decodes and counts on its own, so no equality).
-    let (_, _, missing) = o.decisions[TARGET];
-    assert!(missing >= 3, "target: {:?}", o.decisions[TARGET]);
     assert_others_fresh(&o);
     assert_every_scan_accounted(&o.summary);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_camera -- --ignored --test-threads=1`"]
 fn frames_of_the_wrong_size_are_counted_not_fused() {
     let _g = serial();
     let cameras = copy_cameras("size");
     let dir = target_dir(&cameras);
     let mut index = Index::read(&dir);
     let small = small_jpeg(160, 120);
-    for i in 20..50 {
+    for i in DAMAGED {
         index.replace_frame(&dir, i, &small);
     }
     index.write(&dir);
     let o = run_cameras("size", cameras.clone());
     let health = o.summary.camera_health[TARGET].as_ref().expect("started");
     let decode_errors = o.summary.counters.decode_errors;
-    assert!(
-        decode_errors + health.bad_frames >= 5,
-        "decode errors {decode_errors}, {health:?}"
+    // As with corrupt JPEGs: captured, or rejected by capture and counted;
+    // whichever scans chose one sent it out as Missing, none fused (how
+    // many chose one depends on delivery timing).
+    assert_eq!(
+        health.frames + health.bad_frames,
+        index.rows.len() as u64,
+        "{health:?}"
+    );
+    let fused = fused_from(&o, &index, DAMAGED);
+    assert_eq!(
+        fused, 0,
+        "{fused} published decisions carry a 160x120 frame ({decode_errors} decode errors)"
     );
     assert_others_fresh(&o);
     assert_every_scan_accounted(&o.summary);

@@ -12,12 +12,7 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use faults_common::*;
 use hydraview::faults::{apply, Fault, FaultRng};
 
-/// Share of published frames each camera must have synchronized (see
-/// `assert_cameras_fresh`).
-const FRESH: f64 = 0.3;
-
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn clean_capture_counts_no_fault() {
     let _g = serial();
     let o = run_pcap("clean", rig(), &clean_packets());
@@ -35,11 +30,10 @@ fn clean_capture_counts_no_fault() {
     );
     assert_eq!((l.assembler_resets, l.clock_resets), (0, 0), "{l:?}");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn loss_of_20_percent_is_counted_and_the_cameras_stay_fresh() {
     let _g = serial();
     let mut packets = clean_packets();
@@ -60,12 +54,13 @@ fn loss_of_20_percent_is_counted_and_the_cameras_stay_fresh() {
         "lost {} counted, {dropped} dropped",
         l.lost_packets
     );
+    // Losses leave gaps, not steps: the clock is not reset.
+    assert_eq!(l.clock_resets, 0, "{l:?}");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn reordered_packets_are_counted_not_lost() {
     let _g = serial();
     let mut packets = clean_packets();
@@ -75,12 +70,12 @@ fn reordered_packets_are_counted_not_lost() {
     let l = &o.summary.lidar;
     assert_eq!(l.reordered + l.late, swaps, "{l:?}");
     assert_eq!(l.lost_packets, 0, "a swap is not a loss: {l:?}");
+    assert_eq!(l.clock_resets, 0, "a swap is not a clock step: {l:?}");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn duplicates_are_counted_and_dropped() {
     let _g = serial();
     let mut packets = clean_packets();
@@ -90,12 +85,12 @@ fn duplicates_are_counted_and_dropped() {
     let l = &o.summary.lidar;
     assert_eq!(l.duplicates, dups, "{l:?}");
     assert_eq!(l.lost_packets, 0, "{l:?}");
+    assert_eq!(l.clock_resets, 0, "a duplicate is not a clock step: {l:?}");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn wrong_product_id_is_rejected_when_the_model_is_read_from_packets() {
     let _g = serial();
     let mut packets = clean_packets();
@@ -110,12 +105,12 @@ fn wrong_product_id_is_rejected_when_the_model_is_read_from_packets() {
     assert_eq!(l.unknown_product, bad, "{l:?}");
     assert_eq!(o.summary.counters.bad_packets, bad);
     assert_eq!(l.decoded, packets.len() as u64 - bad);
+    assert_eq!(l.clock_resets, 0, "{l:?}");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn device_time_stepping_back_restarts_the_scan_and_publishing_goes_on() {
     let _g = serial();
     let mut packets = clean_packets();
@@ -142,11 +137,10 @@ fn device_time_stepping_back_restarts_the_scan_and_publishing_goes_on() {
         .count();
     assert!(after >= 5, "only {after} scans published after the step");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn a_small_step_back_is_counted_late_until_device_time_catches_up() {
     let _g = serial();
     let mut packets = clean_packets();
@@ -167,11 +161,10 @@ fn a_small_step_back_is_counted_late_until_device_time_catches_up() {
     assert!((60..=90).contains(&(l.late + l.reordered)), "{l:?}");
     assert!(l.late > 0, "{l:?}");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn hour_rollover_is_seamless() {
     let _g = serial();
     let clean = run_pcap("rollover-ref", rig(), &clean_packets());
@@ -194,11 +187,10 @@ fn hour_rollover_is_seamless() {
         "published {a} across the rollover, {b} without"
     );
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_fresh(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn sensor_reboot_is_a_reset_and_publishing_resumes() {
     let _g = serial();
     let mut packets = clean_packets();
@@ -226,7 +218,6 @@ fn sensor_reboot_is_a_reset_and_publishing_resumes() {
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn garbage_of_every_size_is_counted_and_harmless() {
     let _g = serial();
     let packets = clean_packets();
@@ -256,12 +247,12 @@ fn garbage_of_every_size_is_counted_and_harmless() {
     assert_eq!(l.malformed, garbage, "{l:?}");
     assert_eq!(l.decoded, n as u64, "{l:?}");
     assert_eq!(o.summary.counters.bad_packets, garbage);
+    assert_eq!(l.clock_resets, 0, "garbage never reaches the clock: {l:?}");
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_synchronized(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
 
 #[test]
-#[ignore = "flaky on a loaded machine: the LiDAR clock mapper takes host scheduling delays for clock steps (issue 8 is open); run with `cargo test --release --test faults_lidar -- --ignored --test-threads=1`"]
 fn a_foreign_sender_is_dropped_by_the_sensor_address_filter() {
     let _g = serial();
     let packets = clean_packets();
@@ -292,6 +283,10 @@ fn a_foreign_sender_is_dropped_by_the_sensor_address_filter() {
         "only the sensor's reach the stream"
     );
     assert_eq!((l.decoded, l.duplicates, l.malformed), (n, 0, 0), "{l:?}");
+    assert_eq!(
+        l.clock_resets, 0,
+        "forged packets never reach the clock: {l:?}"
+    );
     assert_every_scan_accounted(&o.summary);
-    assert_cameras_synchronized(&o, FRESH);
+    assert_all_cameras_synchronized(&o);
 }
