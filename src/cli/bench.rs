@@ -402,17 +402,7 @@ fn recording_seconds(pcap: &Path) -> anyhow::Result<f64> {
 }
 
 fn spawn_viewer(prefix: &str) -> anyhow::Result<Child> {
-    let exe = std::env::current_exe().context("locating the hydraview binary")?;
-    Command::new(exe)
-        .args([
-            "view",
-            "--prefix",
-            prefix,
-            "--wait",
-            "20",
-            "--timeout",
-            "30",
-        ])
+    super::demo::view_command(prefix)?
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()

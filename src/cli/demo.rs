@@ -208,21 +208,28 @@ fn progress(done: usize, total: usize, frames: &[PublishedFrame], started: Insta
     );
 }
 
-fn spawn_viewer(prefix: &str, out: &Path, snapshots: &Path, every: u64) -> anyhow::Result<Child> {
+/// `hydraview view` on `prefix` from this same binary, waiting up to 20 s
+/// for the daemon's services and 30 s between frames.
+pub(super) fn view_command(prefix: &str) -> anyhow::Result<Command> {
     let exe = std::env::current_exe().context("locating the hydraview binary")?;
+    let mut cmd = Command::new(exe);
+    cmd.args([
+        "view",
+        "--prefix",
+        prefix,
+        "--wait",
+        "20",
+        "--timeout",
+        "30",
+    ]);
+    Ok(cmd)
+}
+
+fn spawn_viewer(prefix: &str, out: &Path, snapshots: &Path, every: u64) -> anyhow::Result<Child> {
     let log = std::fs::File::create(out.join("view.stderr"))
         .with_context(|| format!("creating {}", out.join("view.stderr").display()))?;
-    Command::new(exe)
-        .args([
-            "view",
-            "--prefix",
-            prefix,
-            "--wait",
-            "20",
-            "--timeout",
-            "30",
-            "--checksum",
-        ])
+    view_command(prefix)?
+        .arg("--checksum")
         .arg("--snapshot")
         .arg(snapshots)
         .args(["--snapshot-every", &every.max(1).to_string()])
