@@ -1,7 +1,8 @@
 //! The shared memory a publisher maps is what its `Qos` says it is, and
-//! the QoS asked for is the one the service gets. Alone in its test binary:
-//! it measures `/dev/shm` before and after, and its tests take turns
-//! (`SHM`) so that one's segments are not counted as another's.
+//! the QoS asked for is the one the service gets. It counts the `/dev/shm`
+//! mappings of this process only (`/proc/self/maps`), so other processes'
+//! iceoryx2 services (tests running beside it) do not count, and its tests
+//! take turns (`SHM`) so that one's segments are not counted as another's.
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -9,19 +10,35 @@ use std::sync::Mutex;
 use hydraview::fusion::{FusedLayout, LayerKind};
 use hydraview::transport::{FusedPublisher, PointsPublisher, Qos, ViewPublisher};
 
-/// Held while a test creates publishers and measures `/dev/shm`.
+/// Held while a test creates publishers and measures its mappings.
 static SHM: Mutex<()> = Mutex::new(());
 
+/// Bytes this process maps of each `/dev/shm` file.
 fn shm_files() -> HashMap<String, u64> {
-    std::fs::read_dir("/dev/shm")
-        .expect("/dev/shm must exist for iceoryx2")
-        .filter_map(Result::ok)
-        .filter_map(|e| Some((e.file_name().into_string().ok()?, e.metadata().ok()?.len())))
-        .collect()
+    let maps = std::fs::read_to_string("/proc/self/maps").expect("/proc/self/maps");
+    let mut files: HashMap<String, u64> = HashMap::new();
+    for line in maps.lines() {
+        let mut fields = line.split_whitespace();
+        let (Some(range), Some(path)) = (fields.next(), fields.nth(4)) else {
+            continue;
+        };
+        if !path.starts_with("/dev/shm/") {
+            continue;
+        }
+        let Some((start, end)) = range.split_once('-') else {
+            continue;
+        };
+        let (Ok(start), Ok(end)) = (u64::from_str_radix(start, 16), u64::from_str_radix(end, 16))
+        else {
+            continue;
+        };
+        *files.entry(path.to_string()).or_default() += end.saturating_sub(start);
+    }
+    files
 }
 
 /// Runs `create` and returns what it returned and the bytes of the
-/// `/dev/shm` files that appeared meanwhile.
+/// `/dev/shm` files it mapped meanwhile.
 fn grown_by<T>(create: impl FnOnce() -> T) -> (T, u64) {
     let before = shm_files();
     let made = create();
@@ -36,7 +53,7 @@ fn grown_by<T>(create: impl FnOnce() -> T) -> (T, u64) {
 
 /// The data segment dominates; management segments add a few pages.
 fn assert_close(what: &str, grown: u64, data: u64, predicted: u64) {
-    println!("{what}: predicted {predicted} B, /dev/shm grew {grown} B");
+    println!("{what}: predicted {predicted} B, mapped {grown} B of /dev/shm");
     assert!(
         grown >= data,
         "{what}: mapped {grown} B, less than the {data} B of samples"
