@@ -116,7 +116,9 @@ pub(super) async fn start(
     };
     let receiver =
         sources::bind_receiver(bind, sensor, config.recv_buffer_bytes, capture.is_none())?;
-    let replay_start = started_ns + REPLAY_LEAD.as_nanos() as u64;
+    // The lead is counted from here, after the transport and the capture
+    // are set up: on a loaded machine those took longer than the lead.
+    let replay_start = monotonic_ns() + REPLAY_LEAD.as_nanos() as u64;
     let clock = capture.as_ref().map(|c| ReplayClock {
         origin_ns: c.span.first_ns,
         start_ns: replay_start,

@@ -435,6 +435,7 @@ pub(super) fn camera_inputs(
                     ReplayOptions {
                         pacing: camera::Pacing::RealTime,
                         shift_to_now: false,
+                        first_due_ns: Some(clock.map(first)),
                     },
                 );
                 let shift = i128::from(clock.start_ns) - i128::from(clock.origin_ns);

@@ -34,6 +34,12 @@ pub struct ReplayOptions {
     /// Shift every driver stamp so the first frame is stamped "now" (a live-looking stream);
     /// `false` keeps the recorded stamps (to replay against a recorded LiDAR capture).
     pub shift_to_now: bool,
+    /// Host `CLOCK_MONOTONIC` time at which the first frame is due, for a
+    /// replay on the same absolute schedule as a LiDAR replay: frames
+    /// already due when the device starts go out at once, so a late start
+    /// delays no frame past its due time. `None`: the first frame is due
+    /// when the device starts.
+    pub first_due_ns: Option<u64>,
 }
 
 /// Opens a recording directory as a camera.
@@ -193,7 +199,10 @@ impl Device for ReplayDevice {
     }
 
     fn start(&mut self) -> Result<(), DeviceError> {
-        self.host_t0 = monotonic_now_ns();
+        self.host_t0 = self
+            .options
+            .first_due_ns
+            .unwrap_or_else(monotonic_now_ns);
         if self.options.shift_to_now {
             if let Some(f) = self.rec.frames.first() {
                 self.shift_ns = i128::from(self.host_t0) - i128::from(f.meta.driver_ts_ns);

@@ -221,6 +221,7 @@ async fn replay_feeds_the_same_ring_and_passes_the_same_checks() {
         ReplayOptions {
             pacing: Pacing::AsFastAsPossible,
             shift_to_now: false,
+            first_due_ns: None,
         },
     );
     let run = spawn(opener, settings("front"), ring.clone());
@@ -238,6 +239,52 @@ async fn replay_feeds_the_same_ring_and_passes_the_same_checks() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A replay on an absolute schedule (`first_due_ns`) that starts late sends
+/// the frames already due at once and the rest on time: a slow start
+/// delays no frame past its due time (it used to delay every one).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replay_started_late_catches_up_with_its_schedule() {
+    let sc = script();
+    let dir = tmpdir("replay-due");
+    write_recording(&dir, &sc);
+    let ring = Arc::new(FrameRing::new(16, 64 * 1024));
+    // Due 200 ms ago: the first six frames (0–167 ms after the first) are late.
+    let first_due = camera::clock::monotonic_now_ns() - 200_000_000;
+    let opener = ReplayOpener::new(
+        &dir,
+        ReplayOptions {
+            pacing: Pacing::RealTime,
+            shift_to_now: false,
+            first_due_ns: Some(first_due),
+        },
+    );
+    let run = spawn(opener, settings("front"), ring.clone());
+    wait_until("replay end", Duration::from_secs(5), || {
+        run.health().state == CameraState::Stopped
+    })
+    .await;
+    let mut stamps = Vec::new();
+    ring.stamps_into(&mut stamps);
+    assert_eq!(stamps.len(), sc.frames.len());
+    let t0 = sc.frames[0].1;
+    for (i, s) in stamps.iter().enumerate() {
+        let arrival = ring.with_frame(s.seq, |m, _| m.arrival_ns).unwrap();
+        let due = first_due + (sc.frames[i].1 - t0);
+        // Never before its due time; the late ones right away, the others
+        // on time (within a loaded machine's scheduling delay).
+        assert!(arrival >= due, "frame {i} came {} ns early", due - arrival);
+        if due > first_due + 200_000_000 {
+            assert!(
+                arrival - due < 100_000_000,
+                "frame {i}: {} ms after its due time",
+                (arrival - due) / 1_000_000
+            );
+        }
+    }
+    run.stop().await;
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn replay_in_real_time_keeps_the_recorded_spacing() {
     let sc = script();
@@ -249,6 +296,7 @@ async fn replay_in_real_time_keeps_the_recorded_spacing() {
         ReplayOptions {
             pacing: Pacing::RealTime,
             shift_to_now: true,
+            first_due_ns: None,
         },
     );
     let t0 = Instant::now();
@@ -440,6 +488,7 @@ async fn unworkable_config_ends_the_task_with_an_error() {
         ReplayOptions {
             pacing: Pacing::AsFastAsPossible,
             shift_to_now: false,
+            first_due_ns: None,
         },
     );
     let task = CameraTask::new(opener, settings("ghost"), ring);
