@@ -199,10 +199,7 @@ impl Device for ReplayDevice {
     }
 
     fn start(&mut self) -> Result<(), DeviceError> {
-        self.host_t0 = self
-            .options
-            .first_due_ns
-            .unwrap_or_else(monotonic_now_ns);
+        self.host_t0 = self.options.first_due_ns.unwrap_or_else(monotonic_now_ns);
         if self.options.shift_to_now {
             if let Some(f) = self.rec.frames.first() {
                 self.shift_ns = i128::from(self.host_t0) - i128::from(f.meta.driver_ts_ns);
