@@ -4,10 +4,11 @@
 //! restarted: its stale shared memory is cleaned and a new subscriber gets
 //! frames again within 2 s of the kill.
 
+mod daemon_config;
 mod faults_common;
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -124,36 +125,6 @@ fn stalled_and_killed_subscribers_do_not_hold_the_pipeline_back() {
     drop((stalled, killed, healthy, late));
 }
 
-fn write_config(dir: &Path, prefix: &str) -> PathBuf {
-    let fx = fixture();
-    let text = format!(
-        r#"
-rig = "{rig}"
-[lidar_input]
-source = "pcap"
-path = "{pcap}"
-pace = "realtime"
-[camera_input]
-source = "recording"
-dir = "{cams}"
-pace = "realtime"
-[transport]
-prefix = "{prefix}"
-[logging]
-summary_period_s = 1
-[watchdog]
-ready_timeout_s = 30
-stall_timeout_s = 5
-"#,
-        rig = fx.join("rig.toml").display(),
-        pcap = fx.join("lidar.pcap").display(),
-        cams = fx.join("cameras").display(),
-    );
-    let path = dir.join("hydraview.toml");
-    std::fs::write(&path, text).unwrap();
-    path
-}
-
 /// `hydraview run`, its log to `log`.
 fn daemon(config: &Path, log: &Path) -> Proc {
     let log = std::fs::File::create(log).unwrap();
@@ -175,7 +146,7 @@ fn daemon_killed_with_sigkill_publishes_again_within_2_s_of_the_restart() {
     let prefix = prefix("sigkill");
     let dir = std::env::temp_dir().join(&prefix);
     std::fs::create_dir_all(&dir).unwrap();
-    let config = write_config(&dir, &prefix);
+    let config = daemon_config::write_config(&dir, &fixture(), &prefix);
 
     // A cold start on this machine, now: process start, transport set-up
     // and the subscriber connecting, which a loaded machine stretches.

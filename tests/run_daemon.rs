@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod daemon_config;
+use daemon_config::write_config;
+
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
 fn fixture(rel: &str) -> PathBuf {
@@ -26,35 +29,6 @@ fn scratch(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
-}
-
-fn write_config(dir: &Path, prefix: &str) -> PathBuf {
-    let text = format!(
-        r#"
-rig = "{rig}"
-[lidar_input]
-source = "pcap"
-path = "{pcap}"
-pace = "realtime"
-[camera_input]
-source = "recording"
-dir = "{cams}"
-pace = "realtime"
-[transport]
-prefix = "{prefix}"
-[logging]
-summary_period_s = 1
-[watchdog]
-ready_timeout_s = 30
-stall_timeout_s = 5
-"#,
-        rig = fixture("rig.toml").display(),
-        pcap = fixture("lidar.pcap").display(),
-        cams = fixture("cameras").display(),
-    );
-    let path = dir.join("hydraview.toml");
-    std::fs::write(&path, text).unwrap();
-    path
 }
 
 /// Kills the daemon if the test fails half-way.
@@ -105,7 +79,11 @@ fn run_once(tag: &str, rx: UnixDatagram, notify_socket: &str) {
     rx.set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();
     let dir = scratch(tag);
-    let config = write_config(&dir, &format!("hv-run-test-{tag}-{}", std::process::id()));
+    let config = write_config(
+        &dir,
+        &fixture(""),
+        &format!("hv-run-test-{tag}-{}", std::process::id()),
+    );
     let child = Command::new(env!("CARGO_BIN_EXE_hydraview"))
         .args(["run", "--config"])
         .arg(&config)
