@@ -15,7 +15,6 @@
 //! it holds enough scans; `--sim WxH` first generates a recording at that
 //! image size with the simulator, for the 640×480 case.
 
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::AtomicBool;
@@ -447,18 +446,7 @@ struct Collected {
 }
 
 fn collect(mut child: Child) -> anyhow::Result<Collected> {
-    let stdout = child.stdout.take().context("subscriber stdout")?;
-    let (tx, rx) = crossbeam_channel::unbounded();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(stdout)
-            .lines()
-            .map_while(Result::ok)
-        {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
+    let rx = super::demo::stdout_lines(&mut child, "subscriber stdout")?;
     Ok(Collected { child, lines: rx })
 }
 

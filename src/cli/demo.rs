@@ -239,14 +239,13 @@ fn spawn_viewer(prefix: &str, out: &Path, snapshots: &Path, every: u64) -> anyho
         .context("starting `hydraview view`")
 }
 
-/// Reads the viewer's lines until it has shown `last_scan` (or 5 s pass),
-/// then stops it; writes them to `log`.
-fn finish_viewer(
+/// The child's stdout as a channel of lines, read by a thread of its own
+/// from now on, so a full pipe never blocks the child.
+pub(super) fn stdout_lines(
     child: &mut Child,
-    log: &Path,
-    last_scan: Option<u64>,
-) -> anyhow::Result<Vec<String>> {
-    let stdout = child.stdout.take().context("viewer stdout")?;
+    what: &'static str,
+) -> anyhow::Result<crossbeam_channel::Receiver<String>> {
+    let stdout = child.stdout.take().context(what)?;
     let (tx, rx) = crossbeam_channel::unbounded();
     std::thread::spawn(move || {
         for line in std::io::BufReader::new(stdout)
@@ -258,6 +257,17 @@ fn finish_viewer(
             }
         }
     });
+    Ok(rx)
+}
+
+/// Reads the viewer's lines until it has shown `last_scan` (or 5 s pass),
+/// then stops it; writes them to `log`.
+fn finish_viewer(
+    child: &mut Child,
+    log: &Path,
+    last_scan: Option<u64>,
+) -> anyhow::Result<Vec<String>> {
+    let rx = stdout_lines(child, "viewer stdout")?;
     let mut lines = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(5);
     let last = last_scan.map(|s| format!(" scan={s} "));
