@@ -2,8 +2,10 @@
 //! frames this test publishes, and sees the same header and layers.
 //!
 //! Needs a Python with those packages: `HYDRAVIEW_PYTHON` names the
-//! interpreter (default `python3`). Without them the test fails and says
-//! how to install them; it never passes silently.
+//! interpreter. CI sets it (`.ci/run` installs the packages in a venv), and
+//! then a missing package fails the test. Unset, the test tries `python3`
+//! and, on a machine with only the Rust toolchain, prints SKIPPED with the
+//! reason and how to install them instead of failing the README's command.
 
 mod transport_common;
 
@@ -13,23 +15,30 @@ use std::time::Duration;
 use hydraview::transport::FusedPublisher;
 use transport_common::*;
 
-fn python() -> String {
-    std::env::var("HYDRAVIEW_PYTHON").unwrap_or_else(|_| "python3".to_owned())
-}
-
 #[test]
 fn python_example_reads_header_and_layers_into_numpy() {
-    let py = python();
+    let required = std::env::var("HYDRAVIEW_PYTHON").ok();
+    let py = required.clone().unwrap_or_else(|| "python3".to_owned());
     let probe = Command::new(&py)
         .args(["-c", "import iceoryx2, numpy"])
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run `{py}` ({e}); set HYDRAVIEW_PYTHON"));
-    assert!(
-        probe.status.success(),
-        "`{py}` lacks iceoryx2/numpy: run `{py} -m pip install iceoryx2==0.10.0 numpy` \
-         (or point HYDRAVIEW_PYTHON at a venv that has them)\n{}",
-        String::from_utf8_lossy(&probe.stderr)
-    );
+        .output();
+    let missing = match &probe {
+        Ok(out) if out.status.success() => None,
+        Ok(out) => Some(String::from_utf8_lossy(&out.stderr).into_owned()),
+        Err(e) => Some(format!("cannot run `{py}`: {e}")),
+    };
+    if let Some(why) = missing {
+        let how = format!(
+            "`{py}` lacks iceoryx2/numpy: run `{py} -m pip install iceoryx2==0.10.0 numpy` \
+             (or point HYDRAVIEW_PYTHON at a venv that has them)\n{why}"
+        );
+        assert!(
+            required.is_none(),
+            "HYDRAVIEW_PYTHON is set, so this must run: {how}"
+        );
+        println!("SKIPPED: {how}");
+        return;
+    }
     let prefix = prefix("python");
     let publisher = FusedPublisher::builder()
         .prefix(&prefix)
