@@ -8,6 +8,13 @@
 //! Workers are scoped threads over the disjoint per-camera views of the
 //! sample (cameras dealt round-robin to at most `workers` threads; this
 //! thread takes the first share), so the sample never has to be `Send`.
+//!
+//! With the streaming views on, this stage runs on the view thread and each
+//! chosen frame is decoded once: when a camera's view is decided, its frame
+//! is decoded into the RGB layer of a fused sample loaned ahead for that
+//! revolution ([`FuseStage::predecode`]) and the view copies it from there.
+//! When the scan's own decision picks the same frame (the usual case), the
+//! scan-end work is only the depth layers and the send.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -22,12 +29,13 @@ use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
 use super::stats::{Counter, PipelineStats, Stage};
 use super::{EventSender, PipelineEvent, PublishedFrame};
 use crate::fusion::{
-    fuse_camera_with, CameraLayersMut, CloudOut, ColoredPoint, DepthClear, FuseOptions,
+    fuse_camera_indexed, CameraLayersMut, CloudOut, ColoredPoint, DepthClear, FuseOptions,
+    SectorIndex,
 };
 use crate::projection::CameraModel;
 use crate::roi::Roi;
 use crate::sync::{SyncDecision, SyncStatus};
-use crate::transport::{FusedPublisher, PointsPublisher, TransportError};
+use crate::transport::{FusedPublisher, FusedSample, PointsPublisher, TransportError};
 
 /// One scan with its decisions.
 pub(super) struct FuseJob {
@@ -44,6 +52,65 @@ pub(super) struct CameraCtx {
     pub ring: Arc<FrameRing>,
 }
 
+/// What is known of one camera's depth layer in one shared-memory sample:
+/// which pixels the last fuse into it wrote, so the next fuse zeroes those
+/// few thousand instead of the whole layer (`DepthClear::Tracked`).
+#[derive(Default)]
+pub(super) struct TrackedDepth {
+    /// The layer is all zeros but for `pixels`; false until this process
+    /// has cleared it once.
+    known: bool,
+    pixels: Vec<u32>,
+}
+
+impl TrackedDepth {
+    /// The clearing for the next fuse into this layer; `depth` is zeroed
+    /// first when its content is unknown.
+    pub fn clear_for(&mut self, depth: Option<&mut [f32]>) -> DepthClear<'_> {
+        if !self.known {
+            if let Some(d) = depth {
+                d.fill(0.0);
+            }
+            self.pixels.clear();
+            self.known = true;
+        }
+        DepthClear::Tracked(&mut self.pixels)
+    }
+
+    /// The layer was zeroed whole.
+    pub fn zeroed(&mut self) {
+        self.pixels.clear();
+        self.known = true;
+    }
+}
+
+/// Tracked depth layers per sample of a publisher's pool. iceoryx2 hands
+/// out a fixed set of samples, told apart here by their payload address;
+/// a sample first seen is cleared whole once.
+#[derive(Default)]
+pub(super) struct TrackedSamples {
+    by_address: std::collections::HashMap<usize, Vec<TrackedDepth>>,
+}
+
+impl TrackedSamples {
+    /// More than any pool this daemon creates: beyond, the map is reset
+    /// (every sample cleared whole again) rather than grow.
+    const MAX_SAMPLES: usize = 256;
+
+    /// The `cameras` layers of the sample whose payload starts at `address`.
+    pub fn of(&mut self, address: usize, cameras: usize) -> &mut [TrackedDepth] {
+        if !self.by_address.contains_key(&address) && self.by_address.len() >= Self::MAX_SAMPLES {
+            self.by_address.clear();
+        }
+        let layers = self.by_address.entry(address).or_default();
+        if layers.len() != cameras {
+            layers.clear();
+            layers.resize_with(cameras, TrackedDepth::default);
+        }
+        layers
+    }
+}
+
 /// Per-camera buffers reused across scans.
 #[derive(Default)]
 struct CameraScratch {
@@ -51,16 +118,78 @@ struct CameraScratch {
     cloud: Vec<ColoredPoint>,
 }
 
-/// Owns the publishers; runs on its own thread.
-pub(super) struct FuseStage {
+/// What the fuse stage is made of, before the thread that runs it borrows
+/// the publishers.
+pub(super) struct FuseParts {
     pub publisher: FusedPublisher,
     pub points: Option<PointsPublisher>,
     pub cameras: Vec<CameraCtx>,
     pub workers: usize,
     pub stats: Arc<PipelineStats>,
     pub events: Option<EventSender>,
+    /// The synchronized scans.
+    pub jobs: Receiver<FuseJob>,
+    /// Signalled when the stage has processed its last job.
+    pub done: tokio::sync::oneshot::Sender<()>,
+}
+
+impl FuseParts {
+    /// Runs the stage on its own thread (no streaming views): every job's
+    /// frames are decoded at scan end.
+    pub fn spawn_alone(
+        self,
+        threads: &mut Vec<(&'static str, std::thread::JoinHandle<()>)>,
+    ) -> Result<(), super::PipelineError> {
+        threads.push((
+            "hv-fuse",
+            super::sources::spawn("hv-fuse", move || {
+                let FuseParts {
+                    publisher,
+                    points,
+                    cameras,
+                    workers,
+                    stats,
+                    events,
+                    jobs,
+                    done,
+                } = self;
+                let stage =
+                    FuseStage::new(&publisher, points.as_ref(), cameras, workers, stats, events);
+                stage.run(jobs);
+                let _ = done.send(());
+            })?,
+        ));
+        Ok(())
+    }
+}
+
+/// A fused sample loaned before its scan is decided, with the frames the
+/// view stage decoded into it.
+struct Pending<'p> {
+    /// The assembler's revolution it was loaned for (a scan's
+    /// `revolution`, a view's `scan_seq`).
+    revolution: i64,
+    sample: FusedSample<'p>,
+    /// Per camera, the ring sequence number of the frame in its RGB layer.
+    decoded: Vec<Option<u64>>,
+}
+
+/// Borrows the publishers of the thread that runs it.
+pub(super) struct FuseStage<'p> {
+    publisher: &'p FusedPublisher,
+    points: Option<&'p PointsPublisher>,
+    cameras: Vec<CameraCtx>,
+    workers: usize,
+    stats: Arc<PipelineStats>,
+    events: Option<EventSender>,
     scratch: Vec<CameraScratch>,
     cloud: Vec<ColoredPoint>,
+    pending: Option<Pending<'p>>,
+    /// The revolution of the last scan processed.
+    fused_through: Option<i64>,
+    /// The scan's points by azimuth, shared by the cameras' fusions.
+    index: SectorIndex,
+    tracked: TrackedSamples,
 }
 
 /// What one camera's work ended with.
@@ -72,15 +201,15 @@ enum CameraOutcome {
     DecodeFailed(String),
 }
 
-impl FuseStage {
+impl<'p> FuseStage<'p> {
     pub fn new(
-        publisher: FusedPublisher,
-        points: Option<PointsPublisher>,
+        publisher: &'p FusedPublisher,
+        points: Option<&'p PointsPublisher>,
         cameras: Vec<CameraCtx>,
         workers: usize,
         stats: Arc<PipelineStats>,
         events: Option<EventSender>,
-    ) -> FuseStage {
+    ) -> FuseStage<'p> {
         let scratch = cameras.iter().map(|_| CameraScratch::default()).collect();
         FuseStage {
             publisher,
@@ -91,47 +220,134 @@ impl FuseStage {
             events,
             scratch,
             cloud: Vec::new(),
+            pending: None,
+            fused_through: None,
+            index: SectorIndex::new(),
+            tracked: TrackedSamples::default(),
         }
     }
 
     /// Processes jobs until the channel closes.
     pub fn run(mut self, jobs: Receiver<FuseJob>) {
         for job in jobs {
-            if let Err(e) = self.process(&job) {
-                self.stats.bump(Counter::publish_errors);
-                static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
-                if let Some(held) = LIMIT.allow(monotonic_ns()) {
-                    tracing::warn!("scan {}: {e}{}", job.scan.seq, held_note(held));
-                }
+            self.handle(job);
+        }
+    }
+
+    /// Fuses and publishes one synchronized scan; failures are counted and
+    /// logged (rate-limited), never returned.
+    pub fn handle(&mut self, job: FuseJob) {
+        if let Err(e) = self.process(&job) {
+            self.stats.bump(Counter::publish_errors);
+            static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
+            if let Some(held) = LIMIT.allow(monotonic_ns()) {
+                tracing::warn!("scan {}: {e}{}", job.scan.seq, held_note(held));
+            }
+        }
+    }
+
+    /// Decodes frame `frame_seq` of `camera` into the RGB layer of the fused
+    /// sample held for `revolution`, loaning it if needed, and returns the
+    /// decoded image (or why it failed). `None` when no sample can be held
+    /// for that revolution (the previous one still waits for its scan, or
+    /// the view is older than the held sample): the caller decodes on its
+    /// own and the scan decodes again at its end.
+    pub fn predecode(
+        &mut self,
+        camera: usize,
+        revolution: i64,
+        frame_seq: u64,
+    ) -> Option<Result<&[u8], String>> {
+        if self.fused_through.is_some_and(|f| revolution <= f) {
+            // Its scan has gone already: a sector ending after the cut.
+            return None;
+        }
+        match self.pending.as_ref().map(|p| p.revolution) {
+            Some(r) if r == revolution => {}
+            // A late view of an older revolution, or the previous scan not
+            // decided yet: keep what is held.
+            Some(r) if r > revolution || r + 1 == revolution => return None,
+            _ => {
+                // Nothing held, or held for a scan that never came (not
+                // complete, superseded): give it back and loan anew.
+                self.pending = None;
+                let sample = self.publisher.loan().ok()?;
+                self.pending = Some(Pending {
+                    revolution,
+                    sample,
+                    decoded: vec![None; self.cameras.len()],
+                });
+            }
+        }
+        let ctx = self.cameras.get(camera)?;
+        let scratch = self.scratch.get_mut(camera)?;
+        let pending = self.pending.as_mut()?;
+        let slot = pending.decoded.get_mut(camera)?;
+        *slot = None;
+        let rgb = pending.sample.camera_mut(camera).ok()?.rgb?;
+        let t0 = Instant::now();
+        let decoded = ctx.ring.decode_into(frame_seq, &mut scratch.jpeg, rgb);
+        self.stats
+            .record(Stage::Decode, t0.elapsed().as_nanos() as u64);
+        match decoded {
+            Ok(_) => {
+                *slot = Some(frame_seq);
+                Some(Ok(rgb))
+            }
+            Err(e) => Some(Err(e.to_string())),
+        }
+    }
+
+    /// The sample for `scan`: the one held for its revolution, else a new
+    /// loan; with, per camera, the frame already in its RGB layer.
+    fn sample_for(
+        &mut self,
+        scan: &Scan,
+    ) -> Result<(FusedSample<'p>, Vec<Option<u64>>), TransportError> {
+        self.fused_through = Some(scan.revolution);
+        match self.pending.take() {
+            Some(p) if p.revolution == scan.revolution => Ok((p.sample, p.decoded)),
+            other => {
+                // Only one loan may be out: the held one goes first.
+                drop(other);
+                Ok((self.publisher.loan()?, vec![None; self.cameras.len()]))
             }
         }
     }
 
     fn process(&mut self, job: &FuseJob) -> Result<(), TransportError> {
         let scan = &job.scan;
-        let mut sample = self.publisher.loan()?;
+        let (mut sample, ready) = self.sample_for(scan)?;
         sample.set_scan(scan.seq, scan.start_ns, scan.end_ns);
         for d in &job.decisions {
             sample.set_decision(d)?;
         }
+        self.index.rebuild(&scan.points);
+        let address = sample.payload_mut().as_ptr() as usize;
         let outcomes = {
+            let tracked = self.tracked.of(address, self.cameras.len());
             let views = sample.cameras_mut()?;
             let mut work: Vec<Work<'_, '_>> = Vec::with_capacity(views.len());
-            for ((view, ctx), scratch) in views
+            for (((view, ctx), scratch), depth) in views
                 .into_iter()
                 .zip(&self.cameras)
                 .zip(self.scratch.iter_mut())
+                .zip(tracked.iter_mut())
             {
                 let camera = work.len();
+                let decision = job.decisions.iter().find(|d| d.camera == camera).copied();
+                let chosen = decision.and_then(|d| d.frame).map(|f| f.seq);
                 work.push(Work {
                     camera,
                     view,
                     ctx,
                     scratch,
-                    decision: job.decisions.iter().find(|d| d.camera == camera).copied(),
+                    depth,
+                    decision,
+                    rgb_ready: chosen.is_some() && ready.get(camera).copied().flatten() == chosen,
                 });
             }
-            run_work(work, self.workers, &scan.points, &self.stats)
+            run_work(work, self.workers, &scan.points, &self.index, &self.stats)
         };
         for (camera, outcome) in outcomes.iter().enumerate() {
             if let CameraOutcome::DecodeFailed(reason) = outcome {
@@ -197,7 +413,7 @@ impl FuseStage {
     }
 
     fn publish_cloud(&mut self, scan: &Scan) -> Result<usize, TransportError> {
-        let Some(points) = &self.points else {
+        let Some(points) = self.points else {
             return Ok(0);
         };
         self.cloud.clear();
@@ -216,23 +432,40 @@ struct Work<'v, 'c> {
     view: CameraLayersMut<'v>,
     ctx: &'c CameraCtx,
     scratch: &'c mut CameraScratch,
+    depth: &'c mut TrackedDepth,
     decision: Option<SyncDecision>,
+    /// The chosen frame is already in the RGB layer (decoded for its view).
+    rgb_ready: bool,
 }
 
 /// Runs the cameras' work on up to `workers` threads; outcomes by camera.
+/// A camera still to decode costs about three fusions (1.1 vs 0.4 ms at
+/// 640×480), so the cameras are dealt costliest first to the least loaded
+/// thread: with one decode left, it gets a thread of its own.
 fn run_work(
     work: Vec<Work<'_, '_>>,
     workers: usize,
     points: &[Point],
+    index: &SectorIndex,
     stats: &PipelineStats,
 ) -> Vec<CameraOutcome> {
     let n = work.len();
-    let mut groups: Vec<Vec<Work<'_, '_>>> =
-        (0..workers.min(n).max(1)).map(|_| Vec::new()).collect();
-    let g = groups.len();
-    for (i, w) in work.into_iter().enumerate() {
-        groups[i % g].push(w);
+    let mut groups: Vec<(u32, Vec<Work<'_, '_>>)> = (0..workers.min(n).max(1))
+        .map(|_| (0, Vec::new()))
+        .collect();
+    let cost = |w: &Work<'_, '_>| match w.decision.and_then(|d| d.frame) {
+        Some(_) if !w.rgb_ready => 3,
+        _ => 1,
+    };
+    let mut work = work;
+    work.sort_by_key(|w| std::cmp::Reverse(cost(w)));
+    for w in work {
+        if let Some(g) = groups.iter_mut().min_by_key(|(load, _)| *load) {
+            g.0 += cost(&w);
+            g.1.push(w);
+        }
     }
+    let groups: Vec<Vec<Work<'_, '_>>> = groups.into_iter().map(|(_, g)| g).collect();
     let mut results: Vec<(usize, CameraOutcome)> = Vec::with_capacity(n);
     std::thread::scope(|s| {
         let mut groups = groups.into_iter();
@@ -242,12 +475,15 @@ fn run_work(
                 s.spawn(move || {
                     group
                         .into_iter()
-                        .map(|w| camera_work(w, points, stats))
+                        .map(|w| camera_work(w, points, index, stats))
                         .collect::<Vec<_>>()
                 })
             })
             .collect();
-        results.extend(mine.into_iter().map(|w| camera_work(w, points, stats)));
+        results.extend(
+            mine.into_iter()
+                .map(|w| camera_work(w, points, index, stats)),
+        );
         for h in handles {
             match h.join() {
                 Ok(r) => results.extend(r),
@@ -286,31 +522,47 @@ pub(super) fn zero_layers(v: &mut CameraLayersMut<'_>) {
     }
 }
 
-fn camera_work(w: Work<'_, '_>, points: &[Point], stats: &PipelineStats) -> (usize, CameraOutcome) {
+fn camera_work(
+    w: Work<'_, '_>,
+    points: &[Point],
+    index: &SectorIndex,
+    stats: &PipelineStats,
+) -> (usize, CameraOutcome) {
     let Work {
         camera,
         mut view,
         ctx,
         scratch,
+        depth,
         decision,
+        rgb_ready,
     } = w;
     scratch.cloud.clear();
     let Some(frame) = decision.and_then(|d| d.frame) else {
         zero_layers(&mut view);
+        depth.zeroed();
         return (camera, CameraOutcome::NoFrame);
     };
-    let t0 = Instant::now();
     let decoded = match view.rgb.as_deref_mut() {
-        Some(rgb) => ctx
-            .ring
-            .decode_into(frame.seq, &mut scratch.jpeg, rgb)
-            .map(|_| ())
-            .map_err(|e| e.to_string()),
+        Some(_) if rgb_ready => {
+            stats.bump(Counter::decodes_shared);
+            Ok(())
+        }
+        Some(rgb) => {
+            let t0 = Instant::now();
+            let r = ctx
+                .ring
+                .decode_into(frame.seq, &mut scratch.jpeg, rgb)
+                .map(|_| ())
+                .map_err(|e| e.to_string());
+            stats.record(Stage::Decode, t0.elapsed().as_nanos() as u64);
+            r
+        }
         None => Ok(()),
     };
-    stats.record(Stage::Decode, t0.elapsed().as_nanos() as u64);
     if let Err(reason) = decoded {
         zero_layers(&mut view);
+        depth.zeroed();
         return (camera, CameraOutcome::DecodeFailed(reason));
     }
     let t1 = Instant::now();
@@ -318,22 +570,22 @@ fn camera_work(w: Work<'_, '_>, points: &[Point], stats: &PipelineStats) -> (usi
         camera: camera as u8,
         points: &mut scratch.cloud,
     });
-    let fused = fuse_camera_with(
+    let clear = depth.clear_for(view.depth.as_deref_mut());
+    let fused = fuse_camera_indexed(
         &ctx.model,
         &ctx.roi,
         points,
+        index,
         frame.time_ns,
         &mut view,
-        FuseOptions {
-            clear: DepthClear::Fill,
-            cloud,
-        },
+        FuseOptions { clear, cloud },
     );
     stats.record(Stage::Fuse, t1.elapsed().as_nanos() as u64);
     match fused {
         Ok(_) => (camera, CameraOutcome::Fused),
         Err(e) => {
             zero_layers(&mut view);
+            depth.zeroed();
             (camera, CameraOutcome::DecodeFailed(format!("fusion: {e}")))
         }
     }

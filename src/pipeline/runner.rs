@@ -15,7 +15,7 @@ use velodyne::stream::LidarStream;
 use velodyne::udp::monotonic_ns;
 
 use super::channels::{bounded, DropSender, Overflow};
-use super::fuse_stage::{CameraCtx, FuseStage};
+use super::fuse_stage::{CameraCtx, FuseParts};
 use super::record::{RecordItem, Recorder};
 use super::sources::{self, CameraInput, CameraOpener, FrameMsg, LidarThread, ReplayClock};
 use super::stats::{Counter, PipelineStats, Stage};
@@ -182,22 +182,17 @@ pub(super) async fn start(
             ring: input.ring.clone(),
         })
         .collect();
-    let fuse = FuseStage::new(
+    let (done_tx, done) = tokio::sync::oneshot::channel();
+    let fuse = FuseParts {
         publisher,
         points,
-        ctxs,
-        config.worker_count(),
-        stats.clone(),
-        events.clone(),
-    );
-    let (done_tx, done) = tokio::sync::oneshot::channel();
-    threads.push((
-        "hv-fuse",
-        sources::spawn("hv-fuse", move || {
-            fuse.run(job_rx);
-            let _ = done_tx.send(());
-        })?,
-    ));
+        cameras: ctxs,
+        workers: config.worker_count(),
+        stats: stats.clone(),
+        events: events.clone(),
+        jobs: job_rx,
+        done: done_tx,
+    };
 
     // Sync thread.
     let sync = SyncStage::new(
@@ -214,12 +209,13 @@ pub(super) async fn start(
     threads.push((
         "hv-sync",
         sources::spawn("hv-sync", move || {
-            super::clocked::run(sync, scan_rx, frame_rx)
+            super::clocked::run(sync, scan_rx, frame_rx, None)
         })?,
     ));
 
     let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();
-    let views = super::view_stage::start(&config, &layout, &rings, &stats, &mut threads)?;
+    // The fuse stage: on the view thread when the views stream, else alone.
+    let views = super::view_stage::start(&config, &layout, &rings, fuse, &mut threads)?;
     let shared_memory_bytes =
         shared_memory_bytes + views.as_ref().map_or(0, |v| v.shared_memory_bytes);
 

@@ -252,6 +252,9 @@ pub struct Counters {
     pub views_published: u64,
     /// Sector-swept events dropped because the view stage's queue was full.
     pub sectors_dropped: u64,
+    /// Fused-frame cameras whose chosen frame was already decoded for its
+    /// streaming view (no second decode at scan end).
+    pub decodes_shared: u64,
 }
 
 macro_rules! atomic_counters {
@@ -295,6 +298,7 @@ atomic_counters!(
     events_dropped,
     views_published,
     sectors_dropped,
+    decodes_shared,
 );
 
 /// Shared statistics: atomics for counters, a mutex per histogram (each is

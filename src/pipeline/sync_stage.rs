@@ -141,9 +141,14 @@ impl SyncStage {
 
 impl ClockedStage for SyncStage {
     type Input = ScanMsg;
+    type Job = std::convert::Infallible;
 
     fn on_input(&mut self, scan: ScanMsg, now: u64) {
         self.on_scan(scan, now);
+    }
+
+    fn on_job(&mut self, job: Self::Job) {
+        match job {}
     }
 
     fn on_frame(&mut self, frame: FrameMsg) {

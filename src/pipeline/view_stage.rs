@@ -6,9 +6,11 @@
 //! points into it and sends. The front camera's view can leave most of a
 //! revolution before the whole scan's fused frame.
 //!
-//! Runs on its own thread beside the whole-scan sync/fuse stages, fed by
-//! its own drop-oldest channels, so a slow view never holds up the fused
-//! frame or the LiDAR path.
+//! Runs on its own thread beside the whole-scan sync stage, fed by its own
+//! drop-oldest channels, so a slow view never holds up the LiDAR path. The
+//! whole-scan fuse stage runs on this thread too, so that each chosen frame
+//! is decoded once: into the fused sample held for the revolution, and
+//! copied from there into the view (a memcpy instead of a second decode).
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -22,14 +24,14 @@ use velodyne::Point;
 
 use super::channels::{bounded, DropSender, Overflow};
 use super::clocked::ClockedStage;
-use super::fuse_stage::{zero_layers, CameraCtx};
+use super::fuse_stage::{zero_layers, CameraCtx, FuseJob, FuseParts, FuseStage, TrackedSamples};
 use super::sources::{FrameMsg, SectorTap};
 use super::stats::{Counter, PipelineStats, Stage};
 use super::{PipelineConfig, PipelineError};
-use crate::fusion::{fuse_camera_with, DepthClear, FuseOptions, FusedLayout};
+use crate::fusion::{fuse_camera_with, FuseOptions, FusedLayout};
 use crate::projection::CameraModel;
 use crate::roi::{Roi, DEFAULT_DEPTH_M};
-use crate::sync::{SectorDecision, StreamingSync, SyncConfig, SyncError, SyncStatus};
+use crate::sync::{SectorDecision, StreamingSync, SyncConfig, SyncStatus};
 use crate::toi::{measured_crossing_ns, DEFAULT_HALF_WINDOW_DEG};
 use crate::transport::{TransportError, ViewPublisher};
 
@@ -50,8 +52,9 @@ struct Swept {
     points: Vec<Point>,
 }
 
-/// Owns the view publishers; runs on its own thread.
-pub(super) struct ViewStage {
+/// Owns the view publishers and the whole-scan fuse stage; runs on its
+/// own thread.
+pub(super) struct ViewStage<'p> {
     sync: StreamingSync,
     publishers: Vec<ViewPublisher>,
     cameras: Vec<CameraCtx>,
@@ -60,19 +63,24 @@ pub(super) struct ViewStage {
     delay_ns: u64,
     stats: Arc<PipelineStats>,
     jpeg: Vec<u8>,
+    /// Per camera, the depth layers of its view publisher's samples.
+    tracked: Vec<TrackedSamples>,
+    fuse: Option<FuseStage<'p>>,
 }
 
-impl ViewStage {
+impl<'p> ViewStage<'p> {
     pub fn new(
         publishers: Vec<ViewPublisher>,
         cameras: Vec<CameraCtx>,
-        config: SyncConfig,
+        sync: StreamingSync,
+        config: &SyncConfig,
         delay_ns: u64,
         stats: Arc<PipelineStats>,
-    ) -> Result<ViewStage, SyncError> {
+        fuse: Option<FuseStage<'p>>,
+    ) -> ViewStage<'p> {
         let n = cameras.len();
-        Ok(ViewStage {
-            sync: StreamingSync::new(n, config)?,
+        ViewStage {
+            sync,
             publishers,
             cameras,
             pending: (0..n).map(|_| VecDeque::new()).collect(),
@@ -80,7 +88,9 @@ impl ViewStage {
             delay_ns,
             stats,
             jpeg: Vec::new(),
-        })
+            tracked: (0..n).map(|_| TrackedSamples::default()).collect(),
+            fuse,
+        }
     }
 
     /// A sector was swept.
@@ -149,34 +159,56 @@ impl ViewStage {
         };
         let mut sample = publisher.loan()?;
         sample.set_swept(swept.revolution, swept.end_ns);
+        let address = sample.payload_mut().as_ptr() as usize;
+        let Some(depth) = self
+            .tracked
+            .get_mut(cam)
+            .and_then(|t| t.of(address, 1).first_mut())
+        else {
+            return Ok(SyncStatus::Missing);
+        };
         let mut decision = d.decision;
         let failed = {
             let mut view = sample.layers_mut()?;
             match decision.frame {
                 None => {
                     zero_layers(&mut view);
+                    depth.zeroed();
                     None
                 }
                 Some(frame) => {
-                    let decoded = match view.rgb.as_deref_mut() {
-                        Some(rgb) => ctx
-                            .ring
-                            .decode_into(frame.seq, &mut self.jpeg, rgb)
-                            .map(|_| ())
-                            .map_err(|e| e.to_string()),
-                        None => Ok(()),
+                    let shared = self
+                        .fuse
+                        .as_mut()
+                        .and_then(|f| f.predecode(cam, swept.revolution as i64, frame.seq));
+                    let decoded = match (view.rgb.as_deref_mut(), shared) {
+                        (Some(rgb), Some(Ok(src))) if src.len() == rgb.len() => {
+                            rgb.copy_from_slice(src);
+                            Ok(())
+                        }
+                        (Some(_), Some(Err(reason))) => Err(reason),
+                        (Some(rgb), _) => {
+                            let t0 = std::time::Instant::now();
+                            let r = ctx
+                                .ring
+                                .decode_into(frame.seq, &mut self.jpeg, rgb)
+                                .map(|_| ())
+                                .map_err(|e| e.to_string());
+                            self.stats
+                                .record(Stage::Decode, t0.elapsed().as_nanos() as u64);
+                            r
+                        }
+                        (None, _) => Ok(()),
                     };
                     let fused = decoded.and_then(|()| {
+                        let clear = depth.clear_for(view.depth.as_deref_mut());
                         fuse_camera_with(
                             &ctx.model,
                             &ctx.roi,
                             &swept.points,
                             frame.time_ns,
                             &mut view,
-                            FuseOptions {
-                                clear: DepthClear::Fill,
-                                cloud: None,
-                            },
+                            FuseOptions { clear, cloud: None },
                         )
                         .map(|_| ())
                         .map_err(|e| format!("fusion: {e}"))
@@ -185,6 +217,7 @@ impl ViewStage {
                         Ok(()) => None,
                         Err(reason) => {
                             zero_layers(&mut view);
+                            depth.zeroed();
                             Some(reason)
                         }
                     }
@@ -209,11 +242,18 @@ impl ViewStage {
     }
 }
 
-impl ClockedStage for ViewStage {
+impl ClockedStage for ViewStage<'_> {
     type Input = SectorMsg;
+    type Job = FuseJob;
 
     fn on_input(&mut self, sector: SectorMsg, _now: u64) {
         self.on_sector(sector);
+    }
+
+    fn on_job(&mut self, job: FuseJob) {
+        if let Some(fuse) = self.fuse.as_mut() {
+            fuse.handle(job);
+        }
     }
 
     fn on_frame(&mut self, frame: FrameMsg) {
@@ -268,18 +308,21 @@ impl Views {
     }
 }
 
-/// Creates the view publishers and starts the view thread, if
-/// `config.stream_views`.
+/// Creates the view publishers and starts the thread that publishes the
+/// views and fuses the whole scans, if `config.stream_views`; else starts
+/// the fuse stage alone.
 pub(super) fn start(
     config: &PipelineConfig,
     layout: &FusedLayout,
     rings: &[Arc<FrameRing>],
-    stats: &Arc<PipelineStats>,
+    fuse: FuseParts,
     threads: &mut Vec<(&'static str, JoinHandle<()>)>,
 ) -> Result<Option<Views>, PipelineError> {
     if !config.stream_views {
+        fuse.spawn_alone(threads)?;
         return Ok(None);
     }
+    let stats = &fuse.stats;
     let node = format!("hydraview-{}", std::process::id());
     let mut publishers = Vec::with_capacity(rings.len());
     for camera in 0..rings.len() {
@@ -314,17 +357,11 @@ pub(super) fn start(
             ring: ring.clone(),
         })
         .collect();
-    let stage = ViewStage::new(
-        publishers,
-        cameras,
-        config.sync,
-        config.lidar_delay_ns,
-        stats.clone(),
-    )
-    .map_err(|e| PipelineError::Config {
-        field: "sync",
-        reason: e.to_string(),
-    })?;
+    let sync =
+        StreamingSync::new(cameras.len(), config.sync).map_err(|e| PipelineError::Config {
+            field: "sync",
+            reason: e.to_string(),
+        })?;
     // A revolution of sectors and of frames fits; beyond, the oldest go.
     let n = rings.len();
     let (sector_tx, sector_rx) = bounded(
@@ -339,10 +376,39 @@ pub(super) fn start(
         stats.clone(),
         Counter::frames_dropped,
     );
+    let (sync_config, delay_ns, view_stats) = (config.sync, config.lidar_delay_ns, stats.clone());
     threads.push((
         "hv-views",
         super::sources::spawn("hv-views", move || {
-            super::clocked::run(stage, sector_rx, frame_rx)
+            let FuseParts {
+                publisher,
+                points,
+                cameras: fuse_cameras,
+                workers,
+                stats,
+                events,
+                jobs,
+                done,
+            } = fuse;
+            let fusing = FuseStage::new(
+                &publisher,
+                points.as_ref(),
+                fuse_cameras,
+                workers,
+                stats,
+                events,
+            );
+            let stage = ViewStage::new(
+                publishers,
+                cameras,
+                sync,
+                &sync_config,
+                delay_ns,
+                view_stats,
+                Some(fusing),
+            );
+            super::clocked::run(stage, sector_rx, frame_rx, Some(jobs));
+            let _ = done.send(());
         })?,
     ));
     Ok(Some(Views {
