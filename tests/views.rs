@@ -18,6 +18,13 @@ use hydraview::pipeline::{
 use hydraview::rig::Rig;
 use hydraview::subscribe::layer_checksum;
 
+/// The tests here run real-time pipelines and judge latencies: one at a
+/// time, so that they do not load each other.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn fixture() -> PathBuf {
     let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo"));
     assert!(
@@ -64,6 +71,7 @@ fn parse(line: &str) -> Option<View> {
     ignore = "real-time end-to-end test: run with `cargo test --release --test views`"
 )]
 fn views_reach_another_process_consistent_and_early() {
+    let _g = serial();
     let dir = fixture();
     let rig = Rig::load(&dir.join("rig.toml")).unwrap();
     let n = rig.cameras.len();
@@ -203,4 +211,150 @@ fn views_reach_another_process_consistent_and_early() {
         early * 2 >= total,
         "only {early} of {total} early-swept views arrived before their scan's fused frame"
     );
+}
+
+/// What an in-process subscriber saw of one camera in one fused frame.
+struct FusedCamera {
+    cam: usize,
+    status: u32,
+    frame_ns: u64,
+    rgb: u64,
+}
+
+/// The fixture replayed with the views on or off, an in-process fused
+/// subscriber checksumming every camera's RGB layer. With the views on,
+/// the fused frame's image is the one decoded for the view and kept in
+/// the sample held for the revolution; with them off, it is decoded at
+/// scan end. Either way it must be the fixture JPEG the synchronizer chose.
+fn fused_images_are_the_chosen_jpegs(stream_views: bool) {
+    use hydraview::subscribe::FusedSubscriber;
+    use hydraview::transport::header::status;
+    use std::time::Duration;
+
+    let dir = fixture();
+    let rig = Rig::load(&dir.join("rig.toml")).unwrap();
+    let prefix = format!("hv-fused-test-{}-{stream_views}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let sub_stop = stop.clone();
+    let sub_prefix = prefix.clone();
+    let subscriber = std::thread::spawn(move || {
+        let sub = FusedSubscriber::builder()
+            .prefix(&sub_prefix)
+            .open_timeout(Duration::from_secs(30))
+            .create()
+            .expect("opening the fused service");
+        let mut seen = Vec::new();
+        loop {
+            match sub.wait(Duration::from_millis(200)).expect("receiving") {
+                Some(frame) => {
+                    for (cam, entry) in frame.cameras().iter().enumerate() {
+                        let layers = frame.layers(cam).expect("layers of a valid frame");
+                        seen.push(FusedCamera {
+                            cam,
+                            status: entry.status,
+                            frame_ns: entry.frame_time_ns,
+                            rgb: layer_checksum(layers.rgb.expect("an RGB layer")),
+                        });
+                    }
+                }
+                None if sub_stop.load(std::sync::atomic::Ordering::Relaxed) => break,
+                None => {}
+            }
+        }
+        seen
+    });
+    let mut config = PipelineConfig::new(
+        rig.clone(),
+        LidarSource::Pcap {
+            path: dir.join("lidar.pcap"),
+            rate: ReplayRate::RealTime,
+        },
+        CameraSource::Recording {
+            dir: dir.join("cameras"),
+            rate: ReplayRate::RealTime,
+        },
+    );
+    config.prefix = prefix;
+    config.stream_views = stream_views;
+    let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let seen = subscriber.join().expect("subscriber thread");
+    let c = &summary.counters;
+    if stream_views {
+        // Five of six cameras end their sector before the cut; their
+        // frames are decoded once, for the view.
+        assert!(
+            c.decodes_shared * 2 >= c.published * 5,
+            "only {} of {} fused frames' images shared with the views: {c:?}",
+            c.decodes_shared,
+            c.published
+        );
+    } else {
+        assert_eq!(c.decodes_shared, 0, "{c:?}");
+        assert_eq!(c.views_published, 0, "{c:?}");
+    }
+    let clock = summary.replay_clock.expect("a replay has a clock");
+    let recordings: Vec<camera::Recording> = rig
+        .cameras
+        .iter()
+        .map(|c| camera::Recording::open(dir.join("cameras").join(&c.name)).unwrap())
+        .collect();
+    let mut jpeg = Vec::new();
+    let (mut matched, mut missing) = (0usize, 0usize);
+    for s in &seen {
+        let cam = &rig.cameras[s.cam];
+        let mut rgb = vec![0u8; (cam.width * cam.height * 3) as usize];
+        if s.status == status::MISSING {
+            missing += 1;
+            assert_eq!(
+                s.rgb,
+                layer_checksum(&rgb),
+                "camera {} missing is black",
+                s.cam
+            );
+            continue;
+        }
+        let rec_ns = (i128::from(s.frame_ns) - i128::from(clock.start_ns)
+            + i128::from(clock.origin_ns)) as u64;
+        let index = recordings[s.cam]
+            .frames
+            .iter()
+            .position(|f| f.meta.time_ns == rec_ns)
+            .unwrap_or_else(|| panic!("camera {}: no fixture frame at {rec_ns} ns", s.cam));
+        recordings[s.cam].read_frame(index, &mut jpeg).unwrap();
+        camera::decode_mjpeg_into(&jpeg, &mut rgb).unwrap();
+        assert_eq!(
+            s.rgb,
+            layer_checksum(&rgb),
+            "camera {} of a fused frame is not fixture frame {index} (views {stream_views})",
+            s.cam
+        );
+        matched += 1;
+    }
+    let n = rig.cameras.len();
+    assert!(
+        matched >= n * 10,
+        "only {matched} camera images matched ({missing} missing, {} frames published)",
+        c.published
+    );
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real-time end-to-end test: run with `cargo test --release --test views`"
+)]
+fn fused_images_are_the_chosen_jpegs_with_views() {
+    let _g = serial();
+    fused_images_are_the_chosen_jpegs(true);
+}
+
+#[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real-time end-to-end test: run with `cargo test --release --test views`"
+)]
+fn fused_images_are_the_chosen_jpegs_without_views() {
+    let _g = serial();
+    fused_images_are_the_chosen_jpegs(false);
 }

@@ -114,6 +114,8 @@ struct Figures {
     received: usize,
     scans_dropped: u64,
     jobs_dropped: u64,
+    /// Fused-frame images taken from the views' decodes.
+    decodes_shared: u64,
 }
 
 /// Runs the bench.
@@ -389,6 +391,7 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         received: lines.len(),
         scans_dropped: summary.counters.scans_dropped,
         jobs_dropped: summary.counters.jobs_dropped,
+        decodes_shared: summary.counters.decodes_shared,
     })
 }
 
@@ -591,6 +594,15 @@ fn table(f: &Figures) -> String {
         format!(
             "{} / {} / {} / {}",
             f.published, f.received, f.scans_dropped, f.jobs_dropped
+        ),
+        "",
+    );
+    s += &row(
+        "fused-frame images decoded once, for their view (of six per frame)",
+        format!(
+            "{} ({:.2} per frame)",
+            f.decodes_shared,
+            f.decodes_shared as f64 / f.published.max(1) as f64
         ),
         "",
     );

@@ -590,3 +590,55 @@ fn camera_work(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sample_first_seen_is_cleared_whole_then_tracked() {
+        let mut samples = TrackedSamples::default();
+        let mut depth = vec![7.0f32; 16];
+        let layer = &mut samples.of(0x1000, 2)[1];
+        match layer.clear_for(Some(&mut depth)) {
+            DepthClear::Tracked(list) => {
+                assert!(list.is_empty());
+                // What a fuse would record.
+                list.extend([3, 5]);
+            }
+            other => panic!("expected tracked clearing, got {other:?}"),
+        }
+        assert!(depth.iter().all(|&d| d == 0.0), "unknown content zeroed");
+        // Seen again: not cleared whole, the fuse's pixels handed back.
+        depth[3] = 1.0;
+        let layer = &mut samples.of(0x1000, 2)[1];
+        match layer.clear_for(Some(&mut depth)) {
+            DepthClear::Tracked(list) => assert_eq!(list, &vec![3, 5]),
+            other => panic!("expected tracked clearing, got {other:?}"),
+        }
+        assert_eq!(depth[3], 1.0, "left to the fuse's tracked clear");
+        layer.zeroed();
+        match layer.clear_for(None) {
+            DepthClear::Tracked(list) => assert!(list.is_empty()),
+            other => panic!("expected tracked clearing, got {other:?}"),
+        }
+        // Another sample of the pool is unknown again.
+        assert!(!samples.of(0x2000, 2)[1].known);
+    }
+
+    #[test]
+    fn the_sample_map_is_bounded() {
+        let mut samples = TrackedSamples::default();
+        for a in 0..TrackedSamples::MAX_SAMPLES {
+            samples.of(a, 1)[0].zeroed();
+        }
+        assert!(samples.of(0, 1)[0].known);
+        // One more address resets the map rather than growing it.
+        samples.of(usize::MAX, 1);
+        assert_eq!(samples.by_address.len(), 1);
+        assert!(!samples.of(0, 1)[0].known);
+        // A camera count change forgets that sample's layers.
+        samples.of(7, 1)[0].zeroed();
+        assert!(!samples.of(7, 2)[0].known);
+    }
+}

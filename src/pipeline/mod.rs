@@ -13,6 +13,13 @@
 //!  into it and fuse depth/intensity/ring/time → send (+ points cloud)
 //! ```
 //!
+//! With the streaming views on (the default), the fuse stage runs on the
+//! view thread: the LiDAR thread also sends each camera's swept sector,
+//! the view's frame is decoded into the fused sample held for that
+//! revolution and copied into the `view/<i>` sample, and at scan end only
+//! the frames not decoded yet (the camera whose sector ends after the cut,
+//! or a frame the whole-scan decision chose differently) are decoded.
+//!
 //! Call [`run`] with a [`PipelineConfig`], a shutdown future and optionally
 //! a channel for [`PipelineEvent`]s (READY/WATCHDOG/STATUS for systemd, the
 //! demo's progress and CSV). It returns a [`Summary`] when the shutdown

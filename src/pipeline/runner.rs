@@ -1,8 +1,8 @@
 //! Starting and stopping the pipeline's threads and tasks, and the
 //! heartbeat. Shutdown is drop-based: the LiDAR thread ends on stop (or at
 //! the end of a replay) and drops the scan sender; the sync thread then
-//! drains and drops the job sender; the fuse thread ends last and signals
-//! `done`.
+//! drains and drops the job sender; the fuse thread (the view thread when
+//! the views stream) ends last and signals `done`.
 
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
