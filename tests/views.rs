@@ -35,6 +35,63 @@ fn fixture() -> PathBuf {
     dir.to_path_buf()
 }
 
+/// The fixture replayed in real time, publishing under `prefix`.
+fn fixture_config(dir: &Path, rig: &Rig, prefix: String) -> PipelineConfig {
+    let mut config = PipelineConfig::new(
+        rig.clone(),
+        LidarSource::Pcap {
+            path: dir.join("lidar.pcap"),
+            rate: ReplayRate::RealTime,
+        },
+        CameraSource::Recording {
+            dir: dir.join("cameras"),
+            rate: ReplayRate::RealTime,
+        },
+    );
+    config.prefix = prefix;
+    config
+}
+
+/// The fixture's camera recordings, decoded on demand by the frame time
+/// the pipeline published.
+struct FixtureFrames {
+    recordings: Vec<camera::Recording>,
+    clock: hydraview::pipeline::ReplayClock,
+    jpeg: Vec<u8>,
+}
+
+impl FixtureFrames {
+    fn open(dir: &Path, rig: &Rig, clock: hydraview::pipeline::ReplayClock) -> FixtureFrames {
+        let recordings = rig
+            .cameras
+            .iter()
+            .map(|c| camera::Recording::open(dir.join("cameras").join(&c.name)).unwrap())
+            .collect();
+        FixtureFrames {
+            recordings,
+            clock,
+            jpeg: Vec::new(),
+        }
+    }
+
+    /// Decodes camera `cam`'s frame at pipeline time `frame_ns` into `rgb`;
+    /// its index in the recording.
+    fn decode(&mut self, cam: usize, frame_ns: u64, rgb: &mut [u8]) -> usize {
+        // Frame times on the pipeline clock are recording time + one offset.
+        let rec_ns = (i128::from(frame_ns) - i128::from(self.clock.start_ns)
+            + i128::from(self.clock.origin_ns)) as u64;
+        let rec = &self.recordings[cam];
+        let index = rec
+            .frames
+            .iter()
+            .position(|f| f.meta.time_ns == rec_ns)
+            .unwrap_or_else(|| panic!("camera {cam}: no fixture frame at {rec_ns} ns"));
+        rec.read_frame(index, &mut self.jpeg).unwrap();
+        camera::decode_mjpeg_into(&self.jpeg, rgb).unwrap();
+        index
+    }
+}
+
 #[derive(Debug)]
 struct View {
     cam: usize,
@@ -90,18 +147,7 @@ fn views_reach_another_process_consistent_and_early() {
             .collect::<Vec<_>>()
     });
 
-    let mut config = PipelineConfig::new(
-        rig.clone(),
-        LidarSource::Pcap {
-            path: dir.join("lidar.pcap"),
-            rate: ReplayRate::RealTime,
-        },
-        CameraSource::Recording {
-            dir: dir.join("cameras"),
-            rate: ReplayRate::RealTime,
-        },
-    );
-    config.prefix = prefix;
+    let config = fixture_config(&dir, &rig, prefix);
     assert!(config.stream_views, "views are on by default");
     let (tx, rx) = crossbeam_channel::unbounded();
     let summary =
@@ -127,12 +173,7 @@ fn views_reach_another_process_consistent_and_early() {
 
     // Recording time of every fixture frame → its index, per camera.
     let clock = summary.replay_clock.expect("a replay has a clock");
-    let recordings: Vec<camera::Recording> = rig
-        .cameras
-        .iter()
-        .map(|c| camera::Recording::open(dir.join("cameras").join(&c.name)).unwrap())
-        .collect();
-    let mut jpeg = Vec::new();
+    let mut frames = FixtureFrames::open(&dir, &rig, clock);
     let (mut matched, mut missing) = (0usize, 0usize);
     for v in &views {
         assert!(v.cam < n, "{v:?}");
@@ -149,18 +190,8 @@ fn views_reach_another_process_consistent_and_early() {
             assert_eq!(v.depth_px, 0, "{v:?}");
             continue;
         }
-        // Frame times on the pipeline clock are recording time + one offset.
-        let rec_ns = (i128::from(v.frame_ns) - i128::from(clock.start_ns)
-            + i128::from(clock.origin_ns)) as u64;
-        let rec = &recordings[v.cam];
-        let index = rec
-            .frames
-            .iter()
-            .position(|f| f.meta.time_ns == rec_ns)
-            .unwrap_or_else(|| panic!("camera {}: no fixture frame at {rec_ns} ns ({v:?})", v.cam));
-        rec.read_frame(index, &mut jpeg).unwrap();
         let mut rgb = vec![0u8; pixels * 3];
-        camera::decode_mjpeg_into(&jpeg, &mut rgb).unwrap();
+        let index = frames.decode(v.cam, v.frame_ns, &mut rgb);
         assert_eq!(
             v.rgb,
             layer_checksum(&rgb),
@@ -263,18 +294,7 @@ fn fused_images_are_the_chosen_jpegs(stream_views: bool) {
         }
         seen
     });
-    let mut config = PipelineConfig::new(
-        rig.clone(),
-        LidarSource::Pcap {
-            path: dir.join("lidar.pcap"),
-            rate: ReplayRate::RealTime,
-        },
-        CameraSource::Recording {
-            dir: dir.join("cameras"),
-            rate: ReplayRate::RealTime,
-        },
-    );
-    config.prefix = prefix;
+    let mut config = fixture_config(&dir, &rig, prefix);
     config.stream_views = stream_views;
     let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -294,12 +314,7 @@ fn fused_images_are_the_chosen_jpegs(stream_views: bool) {
         assert_eq!(c.views_published, 0, "{c:?}");
     }
     let clock = summary.replay_clock.expect("a replay has a clock");
-    let recordings: Vec<camera::Recording> = rig
-        .cameras
-        .iter()
-        .map(|c| camera::Recording::open(dir.join("cameras").join(&c.name)).unwrap())
-        .collect();
-    let mut jpeg = Vec::new();
+    let mut frames = FixtureFrames::open(&dir, &rig, clock);
     let (mut matched, mut missing) = (0usize, 0usize);
     for s in &seen {
         let cam = &rig.cameras[s.cam];
@@ -314,15 +329,7 @@ fn fused_images_are_the_chosen_jpegs(stream_views: bool) {
             );
             continue;
         }
-        let rec_ns = (i128::from(s.frame_ns) - i128::from(clock.start_ns)
-            + i128::from(clock.origin_ns)) as u64;
-        let index = recordings[s.cam]
-            .frames
-            .iter()
-            .position(|f| f.meta.time_ns == rec_ns)
-            .unwrap_or_else(|| panic!("camera {}: no fixture frame at {rec_ns} ns", s.cam));
-        recordings[s.cam].read_frame(index, &mut jpeg).unwrap();
-        camera::decode_mjpeg_into(&jpeg, &mut rgb).unwrap();
+        let index = frames.decode(s.cam, s.frame_ns, &mut rgb);
         assert_eq!(
             s.rgb,
             layer_checksum(&rgb),

@@ -118,15 +118,25 @@ struct CameraScratch {
     cloud: Vec<ColoredPoint>,
 }
 
-/// What the fuse stage is made of, before the thread that runs it borrows
-/// the publishers.
-pub(super) struct FuseParts {
-    pub publisher: FusedPublisher,
+/// The publishers the fuse stage sends on; owned by the thread that runs
+/// the stage, which borrows them (a loaned sample borrows its publisher).
+pub(super) struct FusePublishers {
+    pub fused: FusedPublisher,
     pub points: Option<PointsPublisher>,
+}
+
+/// The fuse stage's fixed inputs.
+pub(super) struct FuseSetup {
     pub cameras: Vec<CameraCtx>,
     pub workers: usize,
     pub stats: Arc<PipelineStats>,
     pub events: Option<EventSender>,
+}
+
+/// What the fuse stage is made of, before its thread starts.
+pub(super) struct FuseParts {
+    pub publishers: FusePublishers,
+    pub setup: FuseSetup,
     /// The synchronized scans.
     pub jobs: Receiver<FuseJob>,
     /// Signalled when the stage has processed its last job.
@@ -144,18 +154,12 @@ impl FuseParts {
             "hv-fuse",
             super::sources::spawn("hv-fuse", move || {
                 let FuseParts {
-                    publisher,
-                    points,
-                    cameras,
-                    workers,
-                    stats,
-                    events,
+                    publishers,
+                    setup,
                     jobs,
                     done,
                 } = self;
-                let stage =
-                    FuseStage::new(&publisher, points.as_ref(), cameras, workers, stats, events);
-                stage.run(jobs);
+                FuseStage::new(&publishers, setup).run(jobs);
                 let _ = done.send(());
             })?,
         ));
@@ -176,12 +180,8 @@ struct Pending<'p> {
 
 /// Borrows the publishers of the thread that runs it.
 pub(super) struct FuseStage<'p> {
-    publisher: &'p FusedPublisher,
-    points: Option<&'p PointsPublisher>,
-    cameras: Vec<CameraCtx>,
-    workers: usize,
-    stats: Arc<PipelineStats>,
-    events: Option<EventSender>,
+    publishers: &'p FusePublishers,
+    setup: FuseSetup,
     scratch: Vec<CameraScratch>,
     cloud: Vec<ColoredPoint>,
     pending: Option<Pending<'p>>,
@@ -202,22 +202,15 @@ enum CameraOutcome {
 }
 
 impl<'p> FuseStage<'p> {
-    pub fn new(
-        publisher: &'p FusedPublisher,
-        points: Option<&'p PointsPublisher>,
-        cameras: Vec<CameraCtx>,
-        workers: usize,
-        stats: Arc<PipelineStats>,
-        events: Option<EventSender>,
-    ) -> FuseStage<'p> {
-        let scratch = cameras.iter().map(|_| CameraScratch::default()).collect();
+    pub fn new(publishers: &'p FusePublishers, setup: FuseSetup) -> FuseStage<'p> {
+        let scratch = setup
+            .cameras
+            .iter()
+            .map(|_| CameraScratch::default())
+            .collect();
         FuseStage {
-            publisher,
-            points,
-            cameras,
-            workers: workers.max(1),
-            stats,
-            events,
+            publishers,
+            setup,
             scratch,
             cloud: Vec::new(),
             pending: None,
@@ -238,7 +231,7 @@ impl<'p> FuseStage<'p> {
     /// logged (rate-limited), never returned.
     pub fn handle(&mut self, job: FuseJob) {
         if let Err(e) = self.process(&job) {
-            self.stats.bump(Counter::publish_errors);
+            self.setup.stats.bump(Counter::publish_errors);
             static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
             if let Some(held) = LIMIT.allow(monotonic_ns()) {
                 tracing::warn!("scan {}: {e}{}", job.scan.seq, held_note(held));
@@ -271,15 +264,15 @@ impl<'p> FuseStage<'p> {
                 // Nothing held, or held for a scan that never came (not
                 // complete, superseded): give it back and loan anew.
                 self.pending = None;
-                let sample = self.publisher.loan().ok()?;
+                let sample = self.publishers.fused.loan().ok()?;
                 self.pending = Some(Pending {
                     revolution,
                     sample,
-                    decoded: vec![None; self.cameras.len()],
+                    decoded: vec![None; self.setup.cameras.len()],
                 });
             }
         }
-        let ctx = self.cameras.get(camera)?;
+        let ctx = self.setup.cameras.get(camera)?;
         let scratch = self.scratch.get_mut(camera)?;
         let pending = self.pending.as_mut()?;
         let slot = pending.decoded.get_mut(camera)?;
@@ -287,7 +280,8 @@ impl<'p> FuseStage<'p> {
         let rgb = pending.sample.camera_mut(camera).ok()?.rgb?;
         let t0 = Instant::now();
         let decoded = ctx.ring.decode_into(frame_seq, &mut scratch.jpeg, rgb);
-        self.stats
+        self.setup
+            .stats
             .record(Stage::Decode, t0.elapsed().as_nanos() as u64);
         match decoded {
             Ok(_) => {
@@ -310,7 +304,10 @@ impl<'p> FuseStage<'p> {
             other => {
                 // Only one loan may be out: the held one goes first.
                 drop(other);
-                Ok((self.publisher.loan()?, vec![None; self.cameras.len()]))
+                Ok((
+                    self.publishers.fused.loan()?,
+                    vec![None; self.setup.cameras.len()],
+                ))
             }
         }
     }
@@ -325,12 +322,12 @@ impl<'p> FuseStage<'p> {
         self.index.rebuild(&scan.points);
         let address = sample.payload_mut().as_ptr() as usize;
         let outcomes = {
-            let tracked = self.tracked.of(address, self.cameras.len());
+            let tracked = self.tracked.of(address, self.setup.cameras.len());
             let views = sample.cameras_mut()?;
             let mut work: Vec<Work<'_, '_>> = Vec::with_capacity(views.len());
             for (((view, ctx), scratch), depth) in views
                 .into_iter()
-                .zip(&self.cameras)
+                .zip(&self.setup.cameras)
                 .zip(self.scratch.iter_mut())
                 .zip(tracked.iter_mut())
             {
@@ -347,11 +344,17 @@ impl<'p> FuseStage<'p> {
                     rgb_ready: chosen.is_some() && ready.get(camera).copied().flatten() == chosen,
                 });
             }
-            run_work(work, self.workers, &scan.points, &self.index, &self.stats)
+            run_work(
+                work,
+                self.setup.workers,
+                &scan.points,
+                &self.index,
+                &self.setup.stats,
+            )
         };
         for (camera, outcome) in outcomes.iter().enumerate() {
             if let CameraOutcome::DecodeFailed(reason) = outcome {
-                self.stats.bump(Counter::decode_errors);
+                self.setup.stats.bump(Counter::decode_errors);
                 static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
                 if let Some(held) = LIMIT.allow(monotonic_ns()) {
                     tracing::warn!(
@@ -372,7 +375,7 @@ impl<'p> FuseStage<'p> {
                 }
             }
         }
-        let decisions: Vec<SyncDecision> = (0..self.cameras.len())
+        let decisions: Vec<SyncDecision> = (0..self.setup.cameras.len())
             .filter_map(|c| {
                 let d = job.decisions.iter().find(|d| d.camera == c).copied()?;
                 Some(match outcomes.get(c) {
@@ -388,13 +391,13 @@ impl<'p> FuseStage<'p> {
             .collect();
         let subscribers = sample.send()?;
         let published_ns = monotonic_ns();
-        self.stats.bump(Counter::published);
-        self.stats.record(
+        self.setup.stats.bump(Counter::published);
+        self.setup.stats.record(
             Stage::ScanToPublish,
             published_ns.saturating_sub(scan.end_ns),
         );
         let cloud_points = self.publish_cloud(scan)?;
-        if let Some(tx) = &self.events {
+        if let Some(tx) = &self.setup.events {
             let ev = PipelineEvent::Published(PublishedFrame {
                 scan_seq: scan.seq,
                 scan_start_ns: scan.start_ns,
@@ -406,14 +409,14 @@ impl<'p> FuseStage<'p> {
                 cloud_points,
             });
             if tx.try_send(ev).is_err() {
-                self.stats.bump(Counter::events_dropped);
+                self.setup.stats.bump(Counter::events_dropped);
             }
         }
         Ok(())
     }
 
     fn publish_cloud(&mut self, scan: &Scan) -> Result<usize, TransportError> {
-        let Some(points) = self.points else {
+        let Some(points) = &self.publishers.points else {
             return Ok(0);
         };
         self.cloud.clear();

@@ -15,7 +15,7 @@ use velodyne::stream::LidarStream;
 use velodyne::udp::monotonic_ns;
 
 use super::channels::{bounded, DropSender, Overflow};
-use super::fuse_stage::{CameraCtx, FuseParts};
+use super::fuse_stage::{CameraCtx, FuseParts, FusePublishers, FuseSetup};
 use super::record::{RecordItem, Recorder};
 use super::sources::{self, CameraInput, CameraOpener, FrameMsg, LidarThread, ReplayClock};
 use super::stats::{Counter, PipelineStats, Stage};
@@ -184,12 +184,16 @@ pub(super) async fn start(
         .collect();
     let (done_tx, done) = tokio::sync::oneshot::channel();
     let fuse = FuseParts {
-        publisher,
-        points,
-        cameras: ctxs,
-        workers: config.worker_count(),
-        stats: stats.clone(),
-        events: events.clone(),
+        publishers: FusePublishers {
+            fused: publisher,
+            points,
+        },
+        setup: FuseSetup {
+            cameras: ctxs,
+            workers: config.worker_count(),
+            stats: stats.clone(),
+            events: events.clone(),
+        },
         jobs: job_rx,
         done: done_tx,
     };

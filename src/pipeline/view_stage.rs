@@ -322,7 +322,7 @@ pub(super) fn start(
         fuse.spawn_alone(threads)?;
         return Ok(None);
     }
-    let stats = &fuse.stats;
+    let stats = &fuse.setup.stats;
     let node = format!("hydraview-{}", std::process::id());
     let mut publishers = Vec::with_capacity(rings.len());
     for camera in 0..rings.len() {
@@ -381,23 +381,12 @@ pub(super) fn start(
         "hv-views",
         super::sources::spawn("hv-views", move || {
             let FuseParts {
-                publisher,
-                points,
-                cameras: fuse_cameras,
-                workers,
-                stats,
-                events,
+                publishers: fuse_publishers,
+                setup,
                 jobs,
                 done,
             } = fuse;
-            let fusing = FuseStage::new(
-                &publisher,
-                points.as_ref(),
-                fuse_cameras,
-                workers,
-                stats,
-                events,
-            );
+            let fusing = FuseStage::new(&fuse_publishers, setup);
             let stage = ViewStage::new(
                 publishers,
                 cameras,
