@@ -59,6 +59,10 @@ pub struct Args {
     /// Do not publish the per-camera streaming views.
     #[arg(long)]
     pub no_views: bool,
+    /// LiDAR packets of reordering the scan and sector assembly waits for
+    /// (the daemon's `pipeline.reorder_packets`; default the driver's 2).
+    #[arg(long)]
+    pub reorder_packets: Option<u32>,
     /// Internal: be the view subscriber process for this prefix and
     /// camera count (`PREFIX:N`), printing one line per view.
     #[arg(long, hide = true)]
@@ -252,6 +256,9 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     config.heartbeat = Duration::from_millis(500);
     config.lidar_delay_ns = super::demo::lidar_delay_ns(&source);
     config.stream_views = !args.no_views;
+    if let Some(n) = args.reorder_packets {
+        config.reorder_packets = n;
+    }
     let mut viewer = collect(spawn_viewer(&prefix)?)?;
     let mut view_sub = if args.no_views {
         None
@@ -348,6 +355,11 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
             )
         }
     };
+    let label = format!(
+        "{label}, LiDAR reorder window {} packets",
+        args.reorder_packets
+            .unwrap_or(velodyne::scan::ScanConfig::default().reorder_window)
+    );
     let mut publish_sorted = publish_ms.clone();
     let mut view_ms: Vec<f64> = view_lines
         .iter()

@@ -169,6 +169,7 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
         Workers::Count(n) => n.get(),
     };
     p.lidar_delay_ns = c.lidar_delay.as_nanos() as u64;
+    p.reorder_packets = c.reorder_packets;
     // Four heartbeats per watchdog period: one lost or late heartbeat
     // (a busy machine) does not get the daemon killed.
     p.heartbeat = watchdog.map_or(MAX_HEARTBEAT, |w| (w / 4).clamp(TICK, MAX_HEARTBEAT));
@@ -365,6 +366,7 @@ mod tests {
         let p = pipeline_config(&c, None);
         let d = PipelineConfig::new(p.rig.clone(), p.lidar.clone(), p.cameras.clone());
         assert_eq!(p.recv_buffer_bytes, d.recv_buffer_bytes);
+        assert_eq!(p.reorder_packets, d.reorder_packets);
         assert_eq!(p.fused_qos, d.fused_qos);
         assert_eq!(p.view_qos, d.view_qos);
         // `points` follows the daemon's per-service `max_subscribers` (4),
@@ -379,12 +381,13 @@ mod tests {
     fn other_daemon_settings_reach_the_pipeline() {
         let c = daemon_config(
             "[sync]\nthreshold = \"fixed\"\nthreshold_ms = 12.5\nlidar_delay_ms = 1.5\n\
-             [pipeline]\nworkers = 3\n[record]\ndir = \"/tmp/hv-rec\"\n",
+             [pipeline]\nworkers = 3\nreorder_packets = 0\n[record]\ndir = \"/tmp/hv-rec\"\n",
         );
         let p = pipeline_config(&c, Some(Duration::from_secs(2)));
         assert_eq!(p.sync.threshold, ThresholdMode::FixedNs(12_500_000));
         assert_eq!(p.lidar_delay_ns, 1_500_000);
         assert_eq!(p.workers, 3);
+        assert_eq!(p.reorder_packets, 0);
         assert_eq!(p.record, Some(PathBuf::from("/tmp/hv-rec")));
         // A quarter of the watchdog period.
         assert_eq!(p.heartbeat, Duration::from_millis(500));

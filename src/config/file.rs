@@ -13,7 +13,8 @@ use serde::Deserialize;
 use super::{
     CameraInput, ConfigError, DaemonConfig, LidarInput, Pace, RigSource, SyncThreshold,
     TransportConfig, WatchdogConfig, Workers, DEFAULT_MAX_SUBSCRIBERS,
-    DEFAULT_MAX_VIEW_SUBSCRIBERS, DEFAULT_RECV_BUFFER_BYTES, VELODYNE_DATA_PORT,
+    DEFAULT_MAX_VIEW_SUBSCRIBERS, DEFAULT_RECV_BUFFER_BYTES, DEFAULT_REORDER_PACKETS,
+    MAX_REORDER_PACKETS, VELODYNE_DATA_PORT,
 };
 use crate::rig::Rig;
 
@@ -82,6 +83,7 @@ struct SyncSection {
 #[serde(deny_unknown_fields)]
 struct PipelineSection {
     workers: Option<toml::Value>,
+    reorder_packets: Option<i64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -250,6 +252,19 @@ impl ConfigFile {
             }
         }
         let workers = workers(&ctx, self.pipeline.workers)?;
+        let reorder_packets = match self.pipeline.reorder_packets {
+            None => DEFAULT_REORDER_PACKETS,
+            Some(n) if (0..=i64::from(MAX_REORDER_PACKETS)).contains(&n) => n as u32,
+            Some(n) => {
+                return Err(ctx.err(
+                    "pipeline.reorder_packets",
+                    format!(
+                        "must be in 0..={MAX_REORDER_PACKETS} (packets of reordering the \
+                         scan and sector assembly waits for), got {n}"
+                    ),
+                ))
+            }
+        };
         let record_dir = match self.record.dir.as_deref() {
             None => None,
             Some("") => {
@@ -287,6 +302,7 @@ impl ConfigFile {
             sync,
             lidar_delay,
             workers,
+            reorder_packets,
             record_dir,
             summary_period,
             watchdog,

@@ -31,6 +31,16 @@ pub const VELODYNE_DATA_PORT: u16 = 2368;
 /// ride out a stalled consumer without loss.
 pub const DEFAULT_RECV_BUFFER_BYTES: usize = 8 << 20;
 
+/// Default `pipeline.reorder_packets`: the LiDAR driver's own default.
+/// Each packet of tolerance holds every scan and sector back by one packet
+/// interval (1.33 ms for a VLP-16 in single-return mode); 0 suits a sensor
+/// wired straight to the computer, where packets cannot overtake each
+/// other.
+pub const DEFAULT_REORDER_PACKETS: u32 = 2;
+
+/// Largest `pipeline.reorder_packets` the scan assembler accepts.
+pub const MAX_REORDER_PACKETS: u32 = 16;
+
 /// Default `transport.max_subscribers`: the `fused` service's own default
 /// ([`crate::transport::Qos::FRAMES`]).
 pub const DEFAULT_MAX_SUBSCRIBERS: usize = crate::transport::Qos::FRAMES.max_subscribers;
@@ -62,6 +72,10 @@ pub struct DaemonConfig {
     pub lidar_delay: Duration,
     /// Fusion worker threads.
     pub workers: Workers,
+    /// Packets of reordering the scan and sector assembly tolerates
+    /// (`pipeline.reorder_packets`); each adds one packet interval of
+    /// latency.
+    pub reorder_packets: u32,
     /// Directory to record raw inputs into while running, if any.
     pub record_dir: Option<PathBuf>,
     /// Period of the tracing summaries (latency histograms, counters).

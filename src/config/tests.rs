@@ -362,6 +362,8 @@ fn sync_workers_record_errors() {
             "\"many\"",
         ),
         ("[pipeline]\nworkers = 2.5", "pipeline.workers", "2.5"),
+        ("[pipeline]\nreorder_packets = 17", "pipeline.reorder_packets", "0..=16"),
+        ("[pipeline]\nreorder_packets = -1", "pipeline.reorder_packets", "got -1"),
         ("[record]\ndir = \"\"", "record.dir", "empty"),
         ("[sync]\nlidar_delay_ms = -1.0", "sync.lidar_delay_ms", "[0, 100]"),
         (

@@ -131,6 +131,10 @@ pub struct PipelineConfig {
     /// measured (packet duration + link latency, measured once per rig);
     /// subtracted from every target time.
     pub lidar_delay_ns: u64,
+    /// Packets of reordering the LiDAR scan and sector assembly waits for
+    /// before closing a scan or sector; each adds one packet interval
+    /// (1.33 ms for a VLP-16) to every latency. At most 16.
+    pub reorder_packets: u32,
     /// Frames kept per camera ring.
     pub ring_frames: usize,
     /// Publish the colored point cloud on `<prefix>/points` too.
@@ -165,6 +169,7 @@ impl PipelineConfig {
             sync: SyncConfig::default(),
             workers: 0,
             lidar_delay_ns: 0,
+            reorder_packets: velodyne::scan::ScanConfig::default().reorder_window,
             ring_frames: 16,
             publish_points: true,
             heartbeat: Duration::from_secs(1),

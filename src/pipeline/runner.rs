@@ -245,8 +245,8 @@ pub(super) async fn start(
     // LiDAR thread (and the replay sender) last, so nothing is missed.
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let lidar_counters = super::accounting::LidarSlot::default();
-    let mut stream =
-        LidarStream::new(sources::stream_config(rig)?).map_err(|e| PipelineError::Config {
+    let mut stream = LidarStream::new(sources::stream_config(rig, config.reorder_packets)?)
+        .map_err(|e| PipelineError::Config {
             field: "rig.lidar",
             reason: e.to_string(),
         })?;

@@ -62,7 +62,10 @@ pub(super) struct FrameMsg {
 }
 
 /// The LiDAR stream configuration of a rig.
-pub(super) fn stream_config(rig: &Rig) -> Result<StreamConfig, PipelineError> {
+pub(super) fn stream_config(
+    rig: &Rig,
+    reorder_packets: u32,
+) -> Result<StreamConfig, PipelineError> {
     let model = if rig.lidar.model.eq_ignore_ascii_case("auto") {
         None
     } else {
@@ -84,6 +87,7 @@ pub(super) fn stream_config(rig: &Rig) -> Result<StreamConfig, PipelineError> {
         scan: ScanConfig {
             cut_azimuth_deg: rig.lidar.cut_azimuth_deg as f32,
             rpm: Some(rig.lidar.rpm as f32),
+            reorder_window: reorder_packets,
             ..ScanConfig::default()
         },
         ..StreamConfig::default()
