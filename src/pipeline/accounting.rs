@@ -60,14 +60,26 @@ impl LidarCounters {
     /// The counters of `receiver` and `stream` now.
     pub fn collect(receiver: &Receiver, stream: &mut LidarStream) -> LidarCounters {
         let r = receiver.stats();
-        let s = *stream.stats();
-        let clock_resets = u64::from(stream.clock().resets());
-        let a = *stream.assembler().stats();
         LidarCounters {
             received: r.received,
             foreign: r.foreign,
             kernel_drops: r.kernel_drops,
             truncated: r.truncated,
+            ..LidarCounters::of_stream(stream)
+        }
+    }
+
+    /// The counters of `stream` alone (packets fed to it without a
+    /// socket: the receiver's counters stay 0).
+    pub fn of_stream(stream: &mut LidarStream) -> LidarCounters {
+        let s = *stream.stats();
+        let clock_resets = u64::from(stream.clock().resets());
+        let a = *stream.assembler().stats();
+        LidarCounters {
+            received: 0,
+            foreign: 0,
+            kernel_drops: 0,
+            truncated: 0,
             stream_packets: s.packets,
             decoded: s.decoded,
             malformed: s.malformed,

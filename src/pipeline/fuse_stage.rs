@@ -125,6 +125,17 @@ pub(super) struct FusePublishers {
     pub points: Option<PointsPublisher>,
 }
 
+impl FusePublishers {
+    /// Their shared memory, bytes.
+    pub fn shared_memory_bytes(&self) -> u64 {
+        self.fused.shared_memory_bytes()
+            + self
+                .points
+                .as_ref()
+                .map_or(0, PointsPublisher::shared_memory_bytes)
+    }
+}
+
 /// The fuse stage's fixed inputs.
 pub(super) struct FuseSetup {
     pub cameras: Vec<CameraCtx>,

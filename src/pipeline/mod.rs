@@ -35,6 +35,7 @@
 mod accounting;
 mod channels;
 mod clocked;
+mod fast;
 mod fuse_stage;
 pub mod ratelimit;
 mod record;
@@ -88,8 +89,11 @@ pub enum ReplayRate {
     /// At the recorded speed, on a clock shifted to now.
     RealTime,
     /// As fast as the pipeline can go: packets and frames are merged by
-    /// their recorded times on one thread and the synchronizer runs on the
-    /// recording's clock; channels block instead of dropping.
+    /// their recorded times on one thread, which runs the LiDAR stream,
+    /// the synchronizer, the views and the fusion in turn on the
+    /// recording's clock (mapped onto now); nothing is dropped between the
+    /// stages and the decisions depend only on the recording. Both sources
+    /// must be replayed; recording the inputs is refused.
     AsFastAsPossible,
 }
 

@@ -36,19 +36,19 @@ const REPLAY_LEAD: Duration = Duration::from_millis(300);
 
 /// A started pipeline.
 pub(super) struct Running {
-    threads: Vec<(&'static str, JoinHandle<()>)>,
-    camera_tasks: Vec<tokio::task::JoinHandle<()>>,
-    camera_stop: tokio::sync::watch::Sender<bool>,
-    done: tokio::sync::oneshot::Receiver<()>,
-    stats: Arc<PipelineStats>,
-    events: Option<EventSender>,
-    heartbeat: Duration,
-    last_packet_ns: Arc<AtomicU64>,
-    shared_memory_bytes: u64,
-    started_ns: u64,
-    replay_clock: Option<ReplayClock>,
-    lidar_counters: super::accounting::LidarSlot,
-    camera_health: Vec<super::accounting::HealthSlot>,
+    pub(super) threads: Vec<(&'static str, JoinHandle<()>)>,
+    pub(super) camera_tasks: Vec<tokio::task::JoinHandle<()>>,
+    pub(super) camera_stop: tokio::sync::watch::Sender<bool>,
+    pub(super) done: tokio::sync::oneshot::Receiver<()>,
+    pub(super) stats: Arc<PipelineStats>,
+    pub(super) events: Option<EventSender>,
+    pub(super) heartbeat: Duration,
+    pub(super) last_packet_ns: Arc<AtomicU64>,
+    pub(super) shared_memory_bytes: u64,
+    pub(super) started_ns: u64,
+    pub(super) replay_clock: Option<ReplayClock>,
+    pub(super) lidar_counters: super::accounting::LidarSlot,
+    pub(super) camera_health: Vec<super::accounting::HealthSlot>,
 }
 
 /// Sets everything up and starts it.
@@ -58,12 +58,6 @@ pub(super) async fn start(
     events: Option<EventSender>,
 ) -> Result<Running, PipelineError> {
     sources::check_rates(&config.lidar, &config.cameras)?;
-    if config.replay_rate() == Some(ReplayRate::AsFastAsPossible) {
-        return Err(PipelineError::Config {
-            field: "rate",
-            reason: "as-fast-as-possible replay is not implemented yet; use RealTime".to_owned(),
-        });
-    }
     let rig = &config.rig;
     if rig.cameras.is_empty() {
         return Err(PipelineError::Config {
@@ -71,39 +65,17 @@ pub(super) async fn start(
             reason: "the rig has no camera".to_owned(),
         });
     }
+    if config.replay_rate() == Some(ReplayRate::AsFastAsPossible) {
+        return super::fast::start(config, stop, events);
+    }
     let cams = rig.cameras.len();
     let stats = Arc::new(PipelineStats::new(cams));
     let started_ns = monotonic_ns();
 
     // Transport first: a second daemon on the same prefix fails here,
     // before any sensor is touched.
-    let sizes: Vec<(u32, u32)> = rig.cameras.iter().map(|c| (c.width, c.height)).collect();
-    let layout = FusedLayout::new(&sizes, &LayerKind::ALL).map_err(|e| PipelineError::Config {
-        field: "rig.camera",
-        reason: format!("fused layout: {e}"),
-    })?;
-    let node = format!("hydraview-{}", std::process::id());
-    let publisher = FusedPublisher::builder()
-        .prefix(&config.prefix)
-        .cameras(&layout)
-        .qos(config.fused_qos)
-        .node_name(&format!("{node}-fused"))
-        .create()?;
-    let points = if config.publish_points {
-        Some(
-            PointsPublisher::builder()
-                .prefix(&config.prefix)
-                .qos(config.points_qos)
-                .node_name(&format!("{node}-points"))
-                .create()?,
-        )
-    } else {
-        None
-    };
-    let shared_memory_bytes = publisher.shared_memory_bytes()
-        + points
-            .as_ref()
-            .map_or(0, PointsPublisher::shared_memory_bytes);
+    let (layout, publishers) = open_transport(&config)?;
+    let shared_memory_bytes = publishers.shared_memory_bytes();
 
     // LiDAR: the receiver, and for a replay the capture and its clock.
     let (bind, sensor, capture) = match &config.lidar {
@@ -172,22 +144,11 @@ pub(super) async fn start(
     );
 
     // Fuse thread.
-    let ctxs: Vec<CameraCtx> = rig
-        .cameras
-        .iter()
-        .zip(&inputs)
-        .map(|(c, input)| CameraCtx {
-            model: CameraModel::new(c),
-            roi: Roi::of_camera(c, DEFAULT_DEPTH_M),
-            ring: input.ring.clone(),
-        })
-        .collect();
+    let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();
+    let ctxs = camera_ctxs(rig, &rings);
     let (done_tx, done) = tokio::sync::oneshot::channel();
     let fuse = FuseParts {
-        publishers: FusePublishers {
-            fused: publisher,
-            points,
-        },
+        publishers,
         setup: FuseSetup {
             cameras: ctxs,
             workers: config.worker_count(),
@@ -217,7 +178,6 @@ pub(super) async fn start(
         })?,
     ));
 
-    let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();
     // The fuse stage: on the view thread when the views stream, else alone.
     let views = super::view_stage::start(&config, &layout, &rings, fuse, &mut threads)?;
     let shared_memory_bytes =
@@ -501,4 +461,51 @@ impl Running {
             }
         }
     }
+}
+
+/// The fused layout of `config`'s rig and its fused and points publishers.
+pub(super) fn open_transport(
+    config: &PipelineConfig,
+) -> Result<(FusedLayout, FusePublishers), PipelineError> {
+    let rig = &config.rig;
+    let sizes: Vec<(u32, u32)> = rig.cameras.iter().map(|c| (c.width, c.height)).collect();
+    let layout = FusedLayout::new(&sizes, &LayerKind::ALL).map_err(|e| PipelineError::Config {
+        field: "rig.camera",
+        reason: format!("fused layout: {e}"),
+    })?;
+    let node = format!("hydraview-{}", std::process::id());
+    let fused = FusedPublisher::builder()
+        .prefix(&config.prefix)
+        .cameras(&layout)
+        .qos(config.fused_qos)
+        .node_name(&format!("{node}-fused"))
+        .create()?;
+    let points = if config.publish_points {
+        Some(
+            PointsPublisher::builder()
+                .prefix(&config.prefix)
+                .qos(config.points_qos)
+                .node_name(&format!("{node}-points"))
+                .create()?,
+        )
+    } else {
+        None
+    };
+    Ok((layout, FusePublishers { fused, points }))
+}
+
+/// Per camera, what its fusion needs: model, ROI and frame ring.
+pub(super) fn camera_ctxs(
+    rig: &crate::rig::Rig,
+    rings: &[Arc<camera::FrameRing>],
+) -> Vec<CameraCtx> {
+    rig.cameras
+        .iter()
+        .zip(rings)
+        .map(|(c, ring)| CameraCtx {
+            model: CameraModel::new(c),
+            roi: Roi::of_camera(c, DEFAULT_DEPTH_M),
+            ring: ring.clone(),
+        })
+        .collect()
 }

@@ -305,26 +305,9 @@ impl LidarThread {
         let Some(tap) = &self.sectors else {
             return;
         };
-        let assembler = self.stream.assembler();
-        while let Some(ev) = assembler.poll_sector_swept() {
-            let Some(&camera) = tap.cameras.get(ev.sector.index()) else {
-                continue;
-            };
-            let mut points = Vec::with_capacity(ev.points as usize);
-            // An evicted sector (history overrun) has no points to fuse.
-            if assembler.swept_points_into(&ev, &mut points).is_err() {
-                continue;
-            }
-            let msg = super::view_stage::SectorMsg {
-                camera,
-                revolution: ev.revolution,
-                end_ns: ev.end_ns,
-                points,
-            };
-            if tap.tx.send(msg).is_err() {
-                self.sectors = None;
-                return;
-            }
+        let tx = &tap.tx;
+        if !drain_sectors(&mut self.stream, &tap.cameras, |msg| tx.send(msg).is_ok()) {
+            self.sectors = None;
         }
     }
 
@@ -337,6 +320,37 @@ impl LidarThread {
             }
         }
     }
+}
+
+/// Hands every sector-swept event of `stream`, with the sector's points,
+/// to `send` (`cameras`: the camera of each sector, by `SectorId::index`).
+/// False when `send` refused one (its receiver is gone).
+pub(super) fn drain_sectors(
+    stream: &mut LidarStream,
+    cameras: &[usize],
+    mut send: impl FnMut(super::view_stage::SectorMsg) -> bool,
+) -> bool {
+    let assembler = stream.assembler();
+    while let Some(ev) = assembler.poll_sector_swept() {
+        let Some(&camera) = cameras.get(ev.sector.index()) else {
+            continue;
+        };
+        let mut points = Vec::with_capacity(ev.points as usize);
+        // An evicted sector (history overrun) has no points to fuse.
+        if assembler.swept_points_into(&ev, &mut points).is_err() {
+            continue;
+        }
+        let msg = super::view_stage::SectorMsg {
+            camera,
+            revolution: ev.revolution,
+            end_ns: ev.end_ns,
+            points,
+        };
+        if !send(msg) {
+            return false;
+        }
+    }
+    true
 }
 
 /// One camera's input, ready to start.

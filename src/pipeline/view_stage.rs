@@ -283,28 +283,122 @@ impl Views {
     /// Registers every camera's ROI as a sector of `stream`'s assembler and
     /// returns the tap the LiDAR thread feeds.
     pub fn tap(&self, stream: &mut LidarStream) -> Result<SectorTap, PipelineError> {
-        let assembler = stream.assembler();
-        let mut cameras = Vec::with_capacity(self.rois.len());
-        for (camera, roi) in self.rois.iter().enumerate() {
-            let id = assembler
-                .register_sector(roi.min_deg as f32, roi.max_deg as f32)
-                .map_err(|e| PipelineError::Config {
-                    field: "rig.camera",
-                    reason: format!("camera {camera} ROI as a LiDAR sector: {e}"),
-                })?;
-            // Ids are handed out in registration order.
-            if id.index() != cameras.len() {
-                return Err(PipelineError::Config {
-                    field: "rig.camera",
-                    reason: format!("sector id {} for camera {camera}", id.index()),
-                });
-            }
-            cameras.push(camera);
-        }
         Ok(SectorTap {
-            cameras,
+            cameras: register_sectors(&self.rois, stream)?,
             tx: self.sectors.clone(),
         })
+    }
+}
+
+/// Registers each ROI as a sector of `stream`'s assembler; the camera of
+/// each sector, by `SectorId::index`.
+pub(super) fn register_sectors(
+    rois: &[Roi],
+    stream: &mut LidarStream,
+) -> Result<Vec<usize>, PipelineError> {
+    let assembler = stream.assembler();
+    let mut cameras = Vec::with_capacity(rois.len());
+    for (camera, roi) in rois.iter().enumerate() {
+        let id = assembler
+            .register_sector(roi.min_deg as f32, roi.max_deg as f32)
+            .map_err(|e| PipelineError::Config {
+                field: "rig.camera",
+                reason: format!("camera {camera} ROI as a LiDAR sector: {e}"),
+            })?;
+        // Ids are handed out in registration order.
+        if id.index() != cameras.len() {
+            return Err(PipelineError::Config {
+                field: "rig.camera",
+                reason: format!("sector id {} for camera {camera}", id.index()),
+            });
+        }
+        cameras.push(camera);
+    }
+    Ok(cameras)
+}
+
+/// The view stage's publishers and inputs, before it runs.
+pub(super) struct ViewParts {
+    pub publishers: Vec<ViewPublisher>,
+    pub cameras: Vec<CameraCtx>,
+    pub sync: StreamingSync,
+    pub rois: Vec<Roi>,
+    /// Shared memory of the view publishers, bytes.
+    pub shared_memory_bytes: u64,
+}
+
+impl ViewParts {
+    /// Creates the view publishers and the streaming synchronizer.
+    pub fn new(
+        config: &PipelineConfig,
+        layout: &FusedLayout,
+        rings: &[Arc<FrameRing>],
+    ) -> Result<ViewParts, PipelineError> {
+        let node = format!("hydraview-{}", std::process::id());
+        let mut publishers = Vec::with_capacity(rings.len());
+        for camera in 0..rings.len() {
+            publishers.push(
+                ViewPublisher::builder()
+                    .prefix(&config.prefix)
+                    .camera(layout, camera)
+                    .qos(config.view_qos)
+                    .node_name(&format!("{node}-view{camera}"))
+                    .create()?,
+            );
+        }
+        let shared_memory_bytes = publishers
+            .iter()
+            .map(ViewPublisher::shared_memory_bytes)
+            .sum();
+        let rois: Vec<Roi> = config
+            .rig
+            .cameras
+            .iter()
+            .map(|c| Roi::of_camera(c, DEFAULT_DEPTH_M))
+            .collect();
+        let cameras: Vec<CameraCtx> = config
+            .rig
+            .cameras
+            .iter()
+            .zip(rings)
+            .zip(&rois)
+            .map(|((c, ring), roi)| CameraCtx {
+                model: CameraModel::new(c),
+                roi: *roi,
+                ring: ring.clone(),
+            })
+            .collect();
+        let sync =
+            StreamingSync::new(cameras.len(), config.sync).map_err(|e| PipelineError::Config {
+                field: "sync",
+                reason: e.to_string(),
+            })?;
+        Ok(ViewParts {
+            publishers,
+            cameras,
+            sync,
+            rois,
+            shared_memory_bytes,
+        })
+    }
+
+    /// The stage, fusing the whole scans too when given the fuse stage.
+    pub fn into_stage<'p>(
+        self,
+        sync: &SyncConfig,
+        delay_ns: u64,
+        stats: Arc<PipelineStats>,
+        fuse: Option<FuseStage<'p>>,
+    ) -> ViewStage<'p> {
+        ViewStage::new(
+            self.publishers,
+            self.cameras,
+            self.sync,
+            sync,
+            delay_ns,
+            stats,
+            fuse,
+        )
     }
 }
 
@@ -323,45 +417,9 @@ pub(super) fn start(
         return Ok(None);
     }
     let stats = &fuse.setup.stats;
-    let node = format!("hydraview-{}", std::process::id());
-    let mut publishers = Vec::with_capacity(rings.len());
-    for camera in 0..rings.len() {
-        publishers.push(
-            ViewPublisher::builder()
-                .prefix(&config.prefix)
-                .camera(layout, camera)
-                .qos(config.view_qos)
-                .node_name(&format!("{node}-view{camera}"))
-                .create()?,
-        );
-    }
-    let shared_memory_bytes = publishers
-        .iter()
-        .map(ViewPublisher::shared_memory_bytes)
-        .sum();
-    let rois: Vec<Roi> = config
-        .rig
-        .cameras
-        .iter()
-        .map(|c| Roi::of_camera(c, DEFAULT_DEPTH_M))
-        .collect();
-    let cameras: Vec<CameraCtx> = config
-        .rig
-        .cameras
-        .iter()
-        .zip(rings)
-        .zip(&rois)
-        .map(|((c, ring), roi)| CameraCtx {
-            model: CameraModel::new(c),
-            roi: *roi,
-            ring: ring.clone(),
-        })
-        .collect();
-    let sync =
-        StreamingSync::new(cameras.len(), config.sync).map_err(|e| PipelineError::Config {
-            field: "sync",
-            reason: e.to_string(),
-        })?;
+    let mut parts = ViewParts::new(config, layout, rings)?;
+    let rois = std::mem::take(&mut parts.rois);
+    let shared_memory_bytes = parts.shared_memory_bytes;
     // A revolution of sectors and of frames fits; beyond, the oldest go.
     let n = rings.len();
     let (sector_tx, sector_rx) = bounded(
@@ -387,15 +445,7 @@ pub(super) fn start(
                 done,
             } = fuse;
             let fusing = FuseStage::new(&fuse_publishers, setup);
-            let stage = ViewStage::new(
-                publishers,
-                cameras,
-                sync,
-                &sync_config,
-                delay_ns,
-                view_stats,
-                Some(fusing),
-            );
+            let stage = parts.into_stage(&sync_config, delay_ns, view_stats, Some(fusing));
             super::clocked::run(stage, sector_rx, frame_rx, Some(jobs));
             let _ = done.send(());
         })?,

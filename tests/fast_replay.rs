@@ -1,0 +1,121 @@
+//! As-fast-as-possible replay (`pace = "fast"`): the fixture through the
+//! whole pipeline without waiting for the wall clock. Every scan is
+//! accounted for, nothing is dropped between the stages, and two runs make
+//! the same decisions (they depend only on the recording).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use hydraview::pipeline::{
+    self, CameraSource, LidarSource, PipelineConfig, PipelineEvent, ReplayRate, Summary,
+};
+use hydraview::rig::Rig;
+use hydraview::sync::SyncStatus;
+
+fn fixture() -> PathBuf {
+    let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo"));
+    assert!(
+        dir.join("lidar.pcap").is_file(),
+        "fixture {} missing",
+        dir.display()
+    );
+    dir.to_path_buf()
+}
+
+/// Per published scan and camera: (scan, camera, status, chosen frame time
+/// and target, both relative to the replay's start).
+type Decisions = Vec<(u64, usize, SyncStatus, Option<u64>, u64)>;
+
+fn replay(stream_views: bool, tag: &str) -> (Summary, Decisions) {
+    let dir = fixture();
+    let rig = Rig::load(&dir.join("rig.toml")).unwrap();
+    let mut config = PipelineConfig::new(
+        rig,
+        LidarSource::Pcap {
+            path: dir.join("lidar.pcap"),
+            rate: ReplayRate::AsFastAsPossible,
+        },
+        CameraSource::Recording {
+            dir: dir.join("cameras"),
+            rate: ReplayRate::AsFastAsPossible,
+        },
+    );
+    config.prefix = format!("hv-fast-{}-{tag}", std::process::id());
+    config.stream_views = stream_views;
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let summary =
+        pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), Some(tx)).unwrap();
+    let start = summary.replay_clock.expect("a replay has a clock").start_ns;
+    let mut decisions = Decisions::new();
+    for e in rx.try_iter() {
+        if let PipelineEvent::Published(f) = e {
+            for d in f.decisions {
+                decisions.push((
+                    f.scan_seq,
+                    d.camera,
+                    d.status,
+                    d.frame.map(|fr| fr.time_ns - start),
+                    d.target_ns - start,
+                ));
+            }
+        }
+    }
+    (summary, decisions)
+}
+
+#[test]
+fn a_fast_replay_accounts_for_every_scan_and_decides_alike_twice() {
+    let dir = fixture();
+    let rig = Rig::load(&dir.join("rig.toml")).unwrap();
+    let frames: u64 = rig
+        .cameras
+        .iter()
+        .map(|c| {
+            camera::Recording::open(dir.join("cameras").join(&c.name))
+                .unwrap()
+                .frames
+                .len() as u64
+        })
+        .sum();
+    let (a, da) = replay(true, "a");
+    let c = &a.counters;
+    println!(
+        "fast replay: {:.2} s wall for the 3.3 s fixture; {c:?}",
+        a.elapsed_ns as f64 / 1e9
+    );
+    assert_eq!(
+        a.camera_frames.iter().sum::<u64>(),
+        frames,
+        "every frame fed"
+    );
+    assert_eq!(
+        c.scans_dropped + c.jobs_dropped + c.frames_dropped,
+        0,
+        "{c:?}"
+    );
+    assert_eq!(c.sectors_dropped, 0, "{c:?}");
+    // Every complete scan is decided and published (the real-time demo
+    // publishes 29 of the fixture's 31 scans: the first and last are cut).
+    assert_eq!(
+        c.published + c.scans_unsynced,
+        c.scans - c.incomplete_scans,
+        "{c:?}"
+    );
+    assert!(c.published >= 28, "{c:?}");
+    assert_eq!(c.decode_errors, 0, "{c:?}");
+    assert!(c.views_published >= 6 * 28, "{c:?}");
+    assert!(c.decodes_shared * 2 >= c.published * 5, "{c:?}");
+    assert!(c.fresh >= c.published * 5, "{c:?}");
+    assert_eq!(da.len() as u64, c.published * rig.cameras.len() as u64);
+
+    let (b, db) = replay(true, "b");
+    assert_eq!(b.counters.published, c.published);
+    assert_eq!(da, db, "two fast replays of one recording decide alike");
+
+    // The fuse stage alone (no views) decides the same.
+    let (n, dn) = replay(false, "n");
+    assert_eq!(n.counters.views_published, 0);
+    assert_eq!(n.counters.decodes_shared, 0);
+    assert_eq!(da, dn, "the views do not change the whole-scan decisions");
+}
