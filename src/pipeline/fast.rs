@@ -27,7 +27,7 @@ use super::accounting::{LidarCounters, LidarSlot};
 use super::channels::{bounded, Overflow};
 use super::clocked::ClockedStage;
 use super::fuse_stage::{FuseJob, FuseSetup, FuseStage};
-use super::runner::{camera_ctxs, open_transport, Running};
+use super::runner::{open_transport, Running};
 use super::sources::{self, FrameMsg, ReplayClock};
 use super::stats::{Counter, PipelineStats};
 use super::sync_stage::SyncStage;
@@ -180,23 +180,8 @@ pub(super) fn start(
         stats.clone(),
         Counter::jobs_dropped,
     );
-    let sync = SyncStage::new(
-        rig,
-        config.sync,
-        config.lidar_delay_ns,
-        job_tx,
-        stats.clone(),
-    )
-    .map_err(|e| PipelineError::Config {
-        field: "sync",
-        reason: e.to_string(),
-    })?;
-    let setup = FuseSetup {
-        cameras: camera_ctxs(rig, &rings),
-        workers: config.worker_count(),
-        stats: stats.clone(),
-        events: events.clone(),
-    };
+    let sync = SyncStage::for_pipeline(&config, job_tx, stats.clone())?;
+    let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone());
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let counters = LidarSlot::default();
     let replay = FastReplay {

@@ -144,6 +144,34 @@ pub(super) struct FuseSetup {
     pub events: Option<EventSender>,
 }
 
+impl FuseSetup {
+    /// The setup for `config`'s rig, its cameras' frames in `rings`.
+    pub fn for_pipeline(
+        config: &super::PipelineConfig,
+        rings: &[Arc<FrameRing>],
+        stats: Arc<PipelineStats>,
+        events: Option<EventSender>,
+    ) -> FuseSetup {
+        let cameras = config
+            .rig
+            .cameras
+            .iter()
+            .zip(rings)
+            .map(|(c, ring)| CameraCtx {
+                model: CameraModel::new(c),
+                roi: Roi::of_camera(c, crate::roi::DEFAULT_DEPTH_M),
+                ring: ring.clone(),
+            })
+            .collect();
+        FuseSetup {
+            cameras,
+            workers: config.worker_count(),
+            stats,
+            events,
+        }
+    }
+}
+
 /// What the fuse stage is made of, before its thread starts.
 pub(super) struct FuseParts {
     pub publishers: FusePublishers,

@@ -15,7 +15,7 @@ use velodyne::stream::LidarStream;
 use velodyne::udp::monotonic_ns;
 
 use super::channels::{bounded, DropSender, Overflow};
-use super::fuse_stage::{CameraCtx, FuseParts, FusePublishers, FuseSetup};
+use super::fuse_stage::{FuseParts, FusePublishers, FuseSetup};
 use super::record::{RecordItem, Recorder};
 use super::sources::{self, CameraInput, CameraOpener, FrameMsg, LidarThread, ReplayClock};
 use super::stats::{Counter, PipelineStats, Stage};
@@ -25,8 +25,6 @@ use super::{
     Summary,
 };
 use crate::fusion::{FusedLayout, LayerKind};
-use crate::projection::CameraModel;
-use crate::roi::{Roi, DEFAULT_DEPTH_M};
 use crate::sync::FrameStamp;
 use crate::transport::{FusedPublisher, PointsPublisher};
 
@@ -145,32 +143,16 @@ pub(super) async fn start(
 
     // Fuse thread.
     let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();
-    let ctxs = camera_ctxs(rig, &rings);
     let (done_tx, done) = tokio::sync::oneshot::channel();
     let fuse = FuseParts {
         publishers,
-        setup: FuseSetup {
-            cameras: ctxs,
-            workers: config.worker_count(),
-            stats: stats.clone(),
-            events: events.clone(),
-        },
+        setup: FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone()),
         jobs: job_rx,
         done: done_tx,
     };
 
     // Sync thread.
-    let sync = SyncStage::new(
-        rig,
-        config.sync,
-        config.lidar_delay_ns,
-        job_tx,
-        stats.clone(),
-    )
-    .map_err(|e| PipelineError::Config {
-        field: "sync",
-        reason: e.to_string(),
-    })?;
+    let sync = SyncStage::for_pipeline(&config, job_tx, stats.clone())?;
     threads.push((
         "hv-sync",
         sources::spawn("hv-sync", move || {
@@ -492,20 +474,4 @@ pub(super) fn open_transport(
         None
     };
     Ok((layout, FusePublishers { fused, points }))
-}
-
-/// Per camera, what its fusion needs: model, ROI and frame ring.
-pub(super) fn camera_ctxs(
-    rig: &crate::rig::Rig,
-    rings: &[Arc<camera::FrameRing>],
-) -> Vec<CameraCtx> {
-    rig.cameras
-        .iter()
-        .zip(rings)
-        .map(|(c, ring)| CameraCtx {
-            model: CameraModel::new(c),
-            roi: Roi::of_camera(c, DEFAULT_DEPTH_M),
-            ring: ring.clone(),
-        })
-        .collect()
 }

@@ -57,6 +57,20 @@ impl SyncStage {
         })
     }
 
+    /// The stage for `config`, sending its jobs to `jobs`.
+    pub fn for_pipeline(
+        config: &super::PipelineConfig,
+        jobs: DropSender<FuseJob>,
+        stats: Arc<PipelineStats>,
+    ) -> Result<SyncStage, super::PipelineError> {
+        SyncStage::new(&config.rig, config.sync, config.lidar_delay_ns, jobs, stats).map_err(|e| {
+            super::PipelineError::Config {
+                field: "sync",
+                reason: e.to_string(),
+            }
+        })
+    }
+
     /// The per-camera target times of `scan`: the measured crossing of the
     /// ROI centre when the scan has points there, else scan start + TOI;
     /// minus the rig's constant LiDAR delay.
