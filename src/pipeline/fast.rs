@@ -318,12 +318,17 @@ impl FastReplay {
                 true
             });
         }
+        let mut scans = false;
         while let Some(scan) = self.stream.poll_scan() {
             self.stats.bump(Counter::scans);
             // At the end (`now` = MAX) a flushed scan is taken at its end.
             let at = if now == u64::MAX { scan.end_ns } else { now };
             sync.on_scan(scan, at);
+            scans = true;
         }
-        super::accounting::store(&self.counters, LidarCounters::of_stream(&mut self.stream));
+        // Once a scan, as the real-time LiDAR thread does once a batch.
+        if scans {
+            super::accounting::store(&self.counters, LidarCounters::of_stream(&mut self.stream));
+        }
     }
 }

@@ -52,6 +52,40 @@ pub(super) struct CameraCtx {
     pub ring: Arc<FrameRing>,
 }
 
+impl CameraCtx {
+    /// One per camera of `rig`, its frames in `rings`.
+    pub fn for_rig(rig: &crate::rig::Rig, rings: &[Arc<FrameRing>]) -> Vec<CameraCtx> {
+        rig.cameras
+            .iter()
+            .zip(rings)
+            .map(|(c, ring)| CameraCtx {
+                model: CameraModel::new(c),
+                roi: Roi::of_camera(c, crate::roi::DEFAULT_DEPTH_M),
+                ring: ring.clone(),
+            })
+            .collect()
+    }
+
+    /// Decodes ring frame `seq` into `rgb` (the JPEG copied to `jpeg`
+    /// first), timed in [`Stage::Decode`].
+    pub fn decode(
+        &self,
+        seq: u64,
+        jpeg: &mut Vec<u8>,
+        rgb: &mut [u8],
+        stats: &PipelineStats,
+    ) -> Result<(), String> {
+        let t0 = Instant::now();
+        let r = self
+            .ring
+            .decode_into(seq, jpeg, rgb)
+            .map(|_| ())
+            .map_err(|e| e.to_string());
+        stats.record(Stage::Decode, t0.elapsed().as_nanos() as u64);
+        r
+    }
+}
+
 /// What is known of one camera's depth layer in one shared-memory sample:
 /// which pixels the last fuse into it wrote, so the next fuse zeroes those
 /// few thousand instead of the whole layer (`DepthClear::Tracked`).
@@ -152,19 +186,8 @@ impl FuseSetup {
         stats: Arc<PipelineStats>,
         events: Option<EventSender>,
     ) -> FuseSetup {
-        let cameras = config
-            .rig
-            .cameras
-            .iter()
-            .zip(rings)
-            .map(|(c, ring)| CameraCtx {
-                model: CameraModel::new(c),
-                roi: Roi::of_camera(c, crate::roi::DEFAULT_DEPTH_M),
-                ring: ring.clone(),
-            })
-            .collect();
         FuseSetup {
-            cameras,
+            cameras: CameraCtx::for_rig(&config.rig, rings),
             workers: config.worker_count(),
             stats,
             events,
@@ -317,17 +340,12 @@ impl<'p> FuseStage<'p> {
         let slot = pending.decoded.get_mut(camera)?;
         *slot = None;
         let rgb = pending.sample.camera_mut(camera).ok()?.rgb?;
-        let t0 = Instant::now();
-        let decoded = ctx.ring.decode_into(frame_seq, &mut scratch.jpeg, rgb);
-        self.setup
-            .stats
-            .record(Stage::Decode, t0.elapsed().as_nanos() as u64);
-        match decoded {
-            Ok(_) => {
+        match ctx.decode(frame_seq, &mut scratch.jpeg, rgb, &self.setup.stats) {
+            Ok(()) => {
                 *slot = Some(frame_seq);
                 Some(Ok(rgb))
             }
-            Err(e) => Some(Err(e.to_string())),
+            Err(e) => Some(Err(e)),
         }
     }
 
@@ -590,16 +608,7 @@ fn camera_work(
             stats.bump(Counter::decodes_shared);
             Ok(())
         }
-        Some(rgb) => {
-            let t0 = Instant::now();
-            let r = ctx
-                .ring
-                .decode_into(frame.seq, &mut scratch.jpeg, rgb)
-                .map(|_| ())
-                .map_err(|e| e.to_string());
-            stats.record(Stage::Decode, t0.elapsed().as_nanos() as u64);
-            r
-        }
+        Some(rgb) => ctx.decode(frame.seq, &mut scratch.jpeg, rgb, stats),
         None => Ok(()),
     };
     if let Err(reason) = decoded {

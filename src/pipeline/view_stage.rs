@@ -29,8 +29,7 @@ use super::sources::{FrameMsg, SectorTap};
 use super::stats::{Counter, PipelineStats, Stage};
 use super::{PipelineConfig, PipelineError};
 use crate::fusion::{fuse_camera_with, FuseOptions, FusedLayout};
-use crate::projection::CameraModel;
-use crate::roi::{Roi, DEFAULT_DEPTH_M};
+use crate::roi::Roi;
 use crate::sync::{SectorDecision, StreamingSync, SyncConfig, SyncStatus};
 use crate::toi::{measured_crossing_ns, DEFAULT_HALF_WINDOW_DEG};
 use crate::transport::{TransportError, ViewPublisher};
@@ -68,31 +67,7 @@ pub(super) struct ViewStage<'p> {
     fuse: Option<FuseStage<'p>>,
 }
 
-impl<'p> ViewStage<'p> {
-    pub fn new(
-        publishers: Vec<ViewPublisher>,
-        cameras: Vec<CameraCtx>,
-        sync: StreamingSync,
-        config: &SyncConfig,
-        delay_ns: u64,
-        stats: Arc<PipelineStats>,
-        fuse: Option<FuseStage<'p>>,
-    ) -> ViewStage<'p> {
-        let n = cameras.len();
-        ViewStage {
-            sync,
-            publishers,
-            cameras,
-            pending: (0..n).map(|_| VecDeque::new()).collect(),
-            max_pending: config.max_pending + 1,
-            delay_ns,
-            stats,
-            jpeg: Vec::new(),
-            tracked: (0..n).map(|_| TrackedSamples::default()).collect(),
-            fuse,
-        }
-    }
-
+impl ViewStage<'_> {
     /// A sector was swept.
     fn on_sector(&mut self, msg: SectorMsg) {
         let Some(ctx) = self.cameras.get(msg.camera) else {
@@ -187,17 +162,7 @@ impl<'p> ViewStage<'p> {
                             Ok(())
                         }
                         (Some(_), Some(Err(reason))) => Err(reason),
-                        (Some(rgb), _) => {
-                            let t0 = std::time::Instant::now();
-                            let r = ctx
-                                .ring
-                                .decode_into(frame.seq, &mut self.jpeg, rgb)
-                                .map(|_| ())
-                                .map_err(|e| e.to_string());
-                            self.stats
-                                .record(Stage::Decode, t0.elapsed().as_nanos() as u64);
-                            r
-                        }
+                        (Some(rgb), _) => ctx.decode(frame.seq, &mut self.jpeg, rgb, &self.stats),
                         (None, _) => Ok(()),
                     };
                     let fused = decoded.and_then(|()| {
@@ -350,24 +315,8 @@ impl ViewParts {
             .iter()
             .map(ViewPublisher::shared_memory_bytes)
             .sum();
-        let rois: Vec<Roi> = config
-            .rig
-            .cameras
-            .iter()
-            .map(|c| Roi::of_camera(c, DEFAULT_DEPTH_M))
-            .collect();
-        let cameras: Vec<CameraCtx> = config
-            .rig
-            .cameras
-            .iter()
-            .zip(rings)
-            .zip(&rois)
-            .map(|((c, ring), roi)| CameraCtx {
-                model: CameraModel::new(c),
-                roi: *roi,
-                ring: ring.clone(),
-            })
-            .collect();
+        let cameras = CameraCtx::for_rig(&config.rig, rings);
+        let rois: Vec<Roi> = cameras.iter().map(|c| c.roi).collect();
         let sync =
             StreamingSync::new(cameras.len(), config.sync).map_err(|e| PipelineError::Config {
                 field: "sync",
@@ -390,15 +339,19 @@ impl ViewParts {
         stats: Arc<PipelineStats>,
         fuse: Option<FuseStage<'p>>,
     ) -> ViewStage<'p> {
-        ViewStage::new(
-            self.publishers,
-            self.cameras,
-            self.sync,
-            sync,
+        let n = self.cameras.len();
+        ViewStage {
+            sync: self.sync,
+            publishers: self.publishers,
+            cameras: self.cameras,
+            pending: (0..n).map(|_| VecDeque::new()).collect(),
+            max_pending: sync.max_pending + 1,
             delay_ns,
             stats,
+            jpeg: Vec::new(),
+            tracked: (0..n).map(|_| TrackedSamples::default()).collect(),
             fuse,
-        )
+        }
     }
 }
 
