@@ -106,6 +106,9 @@ fn a_fast_replay_accounts_for_every_scan_and_decides_alike_twice() {
     assert_eq!(c.decode_errors, 0, "{c:?}");
     assert!(c.views_published >= 6 * 28, "{c:?}");
     assert!(c.decodes_shared * 2 >= c.published * 5, "{c:?}");
+    // The rear camera's sector ends after the cut: its view copies the
+    // image the fused frame decoded.
+    assert!(c.view_decodes_shared * 2 >= c.published, "{c:?}");
     assert!(c.fresh >= c.published * 5, "{c:?}");
     assert_eq!(da.len() as u64, c.published * rig.cameras.len() as u64);
 
@@ -117,5 +120,6 @@ fn a_fast_replay_accounts_for_every_scan_and_decides_alike_twice() {
     let (n, dn) = replay(false, "n");
     assert_eq!(n.counters.views_published, 0);
     assert_eq!(n.counters.decodes_shared, 0);
+    assert_eq!(n.counters.view_decodes_shared, 0);
     assert_eq!(da, dn, "the views do not change the whole-scan decisions");
 }

@@ -572,12 +572,10 @@ fn threshold_estimate_converges_to_the_generated_distribution() {
     }
 }
 
-#[test]
-fn streaming_decides_each_camera_as_its_sector_is_swept() {
-    let mut rng = Rng(21);
-    let t0 = 1_000_000_000u64;
-    let scans = 30u64;
-    let frames: Vec<_> = (0..CAMS)
+/// Six jittered 30 fps cameras over `scans` revolutions.
+fn streaming_frames(seed: u64, t0: u64, scans: u64) -> Vec<Vec<FrameStamp>> {
+    let mut rng = Rng(seed);
+    (0..CAMS)
         .map(|_| {
             camera_frames(
                 &mut rng,
@@ -588,9 +586,19 @@ fn streaming_decides_each_camera_as_its_sector_is_swept() {
                 None,
             )
         })
-        .collect();
-    // Sector c of scan k is swept when the sweep leaves the camera's ROI,
-    // half a sector after its centre.
+        .collect()
+}
+
+/// A streaming synchronizer driven as the view stage drives it: frames at
+/// their stamps, sector c of scan k swept when the sweep leaves the
+/// camera's ROI, half a sector after its centre. Returns each decision with
+/// when it came out and when its sector was swept.
+fn run_streaming(
+    frames: &[Vec<FrameStamp>],
+    t0: u64,
+    scans: u64,
+    config: SyncConfig,
+) -> Vec<(u64, u64, hydraview::sync::SectorDecision)> {
     let half_sector = SCAN / (2 * CAMS as u64);
     let mut events: Vec<(u64, Event)> = Vec::new();
     for (c, fsv) in frames.iter().enumerate() {
@@ -606,15 +614,22 @@ fn streaming_decides_each_camera_as_its_sector_is_swept() {
         }
     }
     events.sort_by_key(|(t, _)| *t);
-    let mut sync = StreamingSync::new(CAMS, SyncConfig::default()).unwrap();
+    let mut sync = StreamingSync::new(CAMS, config).unwrap();
+    let mut swept_at = std::collections::HashMap::new();
     let mut decided = Vec::new();
+    let mut take = |at: u64,
+                    x: hydraview::sync::SectorDecision,
+                    swept: &std::collections::HashMap<(u64, usize), u64>| {
+        let s = swept[&(x.scan_seq, x.decision.camera)];
+        decided.push((at, s, x));
+    };
     for (now, ev) in events {
         while let Some(d) = sync.next_deadline() {
             if d >= now {
                 break;
             }
             match sync.poll(d.max(1)) {
-                Some(x) => decided.push((d, x)),
+                Some(x) => take(d, x, &swept_at),
                 None => break,
             }
         }
@@ -622,15 +637,27 @@ fn streaming_decides_each_camera_as_its_sector_is_swept() {
             Event::Frame(c, f) => sync.push_frame(c, f).unwrap(),
             Event::ScanEnd(code) => {
                 let (k, c) = (code / 100, (code % 100) as usize);
-                sync.sector_swept(c, k, target(t0 + k * SCAN, c)).unwrap();
+                swept_at.insert((k, c), now);
+                sync.sector_swept(c, k, target(t0 + k * SCAN, c), now)
+                    .unwrap();
             }
         }
         while let Some(x) = sync.poll(now) {
-            decided.push((now, x));
+            take(now, x, &swept_at);
         }
     }
+    decided
+}
+
+#[test]
+fn streaming_decides_each_camera_as_its_sector_is_swept() {
+    let t0 = 1_000_000_000u64;
+    let scans = 30u64;
+    let frames = streaming_frames(21, t0, scans);
+    let half_sector = SCAN / (2 * CAMS as u64);
+    let decided = run_streaming(&frames, t0, scans, SyncConfig::default());
     assert_eq!(decided.len(), (scans as usize) * CAMS);
-    for (at, sd) in &decided {
+    for (at, _, sd) in &decided {
         let d = sd.decision;
         assert_eq!(d.target_ns, target(t0 + sd.scan_seq * SCAN, d.camera));
         assert_eq!(d.status, SyncStatus::Fresh, "{sd:?}");
@@ -653,11 +680,121 @@ fn streaming_decides_each_camera_as_its_sector_is_swept() {
     for c in 0..CAMS {
         let seqs: Vec<u64> = decided
             .iter()
-            .filter(|(_, d)| d.decision.camera == c)
-            .map(|(_, d)| d.scan_seq)
+            .filter(|(_, _, d)| d.decision.camera == c)
+            .map(|(_, _, d)| d.scan_seq)
             .collect();
         assert!(seqs.windows(2).all(|w| w[0] < w[1]), "camera {c}: {seqs:?}");
     }
+}
+
+/// With `max_wait_after_sweep_ns`, no view waits longer than that after
+/// its sweep; it takes the nearest of the frames there by then, which is
+/// the nearest of all whenever no nearer one came later.
+#[test]
+fn streaming_waits_at_most_the_bound_after_the_sweep() {
+    let t0 = 1_000_000_000u64;
+    let scans = 60u64;
+    let frames = streaming_frames(23, t0, scans);
+    let unbounded = run_streaming(&frames, t0, scans, SyncConfig::default());
+    for bound in [0, 2 * MS] {
+        let config = SyncConfig {
+            max_wait_after_sweep_ns: Some(bound),
+            ..SyncConfig::default()
+        };
+        let decided = run_streaming(&frames, t0, scans, config);
+        assert_eq!(decided.len(), (scans as usize) * CAMS);
+        let mut differ = 0;
+        for ((at, swept, sd), (_, _, full)) in decided.iter().zip(&unbounded) {
+            let d = sd.decision;
+            assert_eq!(
+                (sd.scan_seq, d.camera),
+                (full.scan_seq, full.decision.camera)
+            );
+            assert!(
+                *at <= swept + bound,
+                "{sd:?} decided at {at}, swept {swept}"
+            );
+            let there: Vec<FrameStamp> = frames[d.camera]
+                .iter()
+                .copied()
+                .filter(|f| f.time_ns <= *at)
+                .collect();
+            let frame = d.frame.expect("every camera has frames");
+            assert_eq!(frame, nearest(&there, d.target_ns), "{sd:?}");
+            let gap = d.gap_ns.unsigned_abs();
+            assert_eq!(d.status == SyncStatus::Late, gap > d.threshold_ns, "{sd:?}");
+            // Never nearer than waiting would have been.
+            assert!(
+                gap >= full.decision.gap_ns.unsigned_abs(),
+                "{sd:?} vs {full:?}"
+            );
+            if Some(frame) != full.decision.frame {
+                differ += 1;
+            }
+        }
+        // The bound matters: some nearest frames are exposed after the
+        // sweep has left the sector.
+        assert!(
+            differ > 0,
+            "bound {bound}: every view took the nearest frame"
+        );
+    }
+}
+
+#[test]
+fn a_bounded_wait_gives_up_at_the_bound_and_a_frame_before_it_still_counts() {
+    let config = SyncConfig {
+        threshold: ThresholdMode::FixedNs(20 * MS),
+        early_decision: false,
+        max_wait_after_sweep_ns: Some(2 * MS),
+        ..SyncConfig::default()
+    };
+    let mut sync = StreamingSync::new(2, config).unwrap();
+    sync.push_frame(0, fs(0, 1000)).unwrap();
+    sync.push_frame(1, fs(0, 1000)).unwrap();
+    // Target 1025 ms, swept 1030 ms: a frame up to 1045 could be nearer.
+    sync.sector_swept(0, 1, 1025 * MS, 1030 * MS).unwrap();
+    assert_eq!(sync.poll(1031 * MS), None);
+    assert_eq!(sync.next_deadline(), Some(1032 * MS), "the bound, not 1045");
+    let d = sync.poll(1032 * MS).expect("decided at the bound").decision;
+    assert_eq!(d.frame, Some(fs(0, 1000)));
+    assert_eq!(d.gap_ns, -25 * MS as i64);
+    assert_eq!(
+        d.status,
+        SyncStatus::Late,
+        "25 ms is beyond the 20 ms threshold"
+    );
+    // A nearer frame that comes before the bound is taken.
+    sync.sector_swept(1, 1, 1025 * MS, 1030 * MS).unwrap();
+    sync.push_frame(1, fs(1, 1031)).unwrap();
+    let d = sync
+        .poll(1031 * MS)
+        .expect("a frame after the target is final")
+        .decision;
+    assert_eq!((d.frame, d.status), (Some(fs(1, 1031)), SyncStatus::Fresh));
+    assert_eq!(sync.next_deadline(), None);
+}
+
+#[test]
+fn a_zero_wait_decides_at_the_sweep_even_without_frames() {
+    let config = SyncConfig {
+        max_wait_after_sweep_ns: Some(0),
+        ..SyncConfig::default()
+    };
+    let mut sync = StreamingSync::new(1, config).unwrap();
+    sync.sector_swept(0, 1, 1000 * MS, 1008 * MS).unwrap();
+    let d = sync.poll(1008 * MS).expect("no waiting").decision;
+    assert_eq!((d.status, d.frame), (SyncStatus::Missing, None));
+    // A bound longer than the stale limit is refused, with the field named.
+    let e = StreamingSync::new(
+        1,
+        SyncConfig {
+            max_wait_after_sweep_ns: Some(300 * MS),
+            ..SyncConfig::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("max_wait_after_sweep_ns"), "{e}");
 }
 
 #[test]
@@ -670,8 +807,8 @@ fn streaming_stalled_camera_goes_missing_alone() {
     sync.push_frame(0, fs(0, 10)).unwrap();
     sync.push_frame(1, fs(0, 12)).unwrap();
     sync.push_frame(0, fs(1, 1002)).unwrap();
-    sync.sector_swept(0, 9, 1000 * MS).unwrap();
-    sync.sector_swept(1, 9, 1000 * MS).unwrap();
+    sync.sector_swept(0, 9, 1000 * MS, 1003 * MS).unwrap();
+    sync.sector_swept(1, 9, 1000 * MS, 1003 * MS).unwrap();
     let first = sync.poll(1003 * MS).unwrap();
     assert_eq!(first.decision.camera, 0);
     assert_eq!(first.decision.status, SyncStatus::Fresh);

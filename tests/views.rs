@@ -170,6 +170,13 @@ fn views_reach_another_process_consistent_and_early() {
         summary.counters
     );
     assert!(!fused.is_empty());
+    // Views whose sector ends after the cut (the rear camera) take the
+    // image the fused frame decoded; the checksums below cover them.
+    assert!(
+        summary.counters.view_decodes_shared >= 10,
+        "{:?}",
+        summary.counters
+    );
 
     // Recording time of every fixture frame → its index, per camera.
     let clock = summary.replay_clock.expect("a replay has a clock");

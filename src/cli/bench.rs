@@ -26,6 +26,7 @@ use hydraview::pipeline::{
     self, CameraSource, LidarSource, PipelineConfig, PipelineEvent, ReplayRate,
 };
 use hydraview::rig::Rig;
+use hydraview::sync::SyncStatus;
 
 use super::bench_loop::write_looped;
 use super::bench_stats::{percentile, CpuSample, ThreadTimes};
@@ -63,6 +64,11 @@ pub struct Args {
     /// (the daemon's `pipeline.reorder_packets`; default the driver's 2).
     #[arg(long)]
     pub reorder_packets: Option<u32>,
+    /// The longest a view waits, once its sector is swept, for a nearer
+    /// frame (the daemon's `sync.view_max_wait_ms`; default: no bound, the
+    /// nearest frame).
+    #[arg(long)]
+    pub view_max_wait_ms: Option<f64>,
     /// Internal: be the view subscriber process for this prefix and
     /// camera count (`PREFIX:N`), printing one line per view.
     #[arg(long, hide = true)]
@@ -120,6 +126,18 @@ struct Figures {
     jobs_dropped: u64,
     /// Fused-frame images taken from the views' decodes.
     decodes_shared: u64,
+    /// Views whose image was copied from the fused frame's decode.
+    view_decodes_shared: u64,
+    /// |chosen frame − target| of the measured views, p50/p99 ms, and how
+    /// many of them were `late`.
+    view_gap_p50_ms: f64,
+    view_gap_p99_ms: f64,
+    views_late: usize,
+    /// The same of the fused frames' cameras.
+    fused_gap_p50_ms: f64,
+    fused_gap_p99_ms: f64,
+    fused_late: usize,
+    fused_cameras: usize,
 }
 
 /// Runs the bench.
@@ -256,6 +274,13 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     config.heartbeat = Duration::from_millis(500);
     config.lidar_delay_ns = super::demo::lidar_delay_ns(&source);
     config.stream_views = !args.no_views;
+    if let Some(ms) = args.view_max_wait_ms {
+        anyhow::ensure!(
+            ms.is_finite() && (0.0..=100.0).contains(&ms),
+            "--view-max-wait-ms must be in [0, 100], got {ms}"
+        );
+        config.sync.max_wait_after_sweep_ns = Some((ms * 1e6) as u64);
+    }
     if let Some(n) = args.reorder_packets {
         config.reorder_packets = n;
     }
@@ -280,6 +305,7 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     // scan seq → ns from scan end to every camera decided.
     let mut waited_ns = std::collections::HashMap::new();
     let mut first_measured_seq = None;
+    let (mut fused_gap_ms, mut fused_late) = (Vec::new(), 0usize);
     for ev in rx.iter() {
         if let PipelineEvent::Published(f) = ev {
             published += 1;
@@ -290,6 +316,12 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
             if published > args.warmup {
                 publish_ms.push(f.published_ns.saturating_sub(f.scan_end_ns) as f64 / 1e6);
                 waited_ns.insert(f.scan_seq, f.decided_ns.saturating_sub(f.scan_end_ns));
+                for d in &f.decisions {
+                    if d.frame.is_some() {
+                        fused_gap_ms.push(d.gap_ns.unsigned_abs() as f64 / 1e6);
+                    }
+                    fused_late += usize::from(d.status == SyncStatus::Late);
+                }
                 last = Some((CpuSample::now()?, ThreadTimes::now()));
             }
         }
@@ -356,10 +388,29 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         }
     };
     let label = format!(
-        "{label}, LiDAR reorder window {} packets",
+        "{label}, LiDAR reorder window {} packets, {}",
         args.reorder_packets
-            .unwrap_or(velodyne::scan::ScanConfig::default().reorder_window)
+            .unwrap_or(velodyne::scan::ScanConfig::default().reorder_window),
+        match args.view_max_wait_ms {
+            None => "views wait for the nearest frame".to_owned(),
+            Some(ms) => format!("views wait at most {ms} ms after the sweep"),
+        }
     );
+    let measured_views: Vec<&String> = view_lines
+        .iter()
+        .filter(|l| parse_view_sub_line(l).is_some_and(|(swept, _)| swept >= c0.wall_ns))
+        .collect();
+    let mut view_gap_ms: Vec<f64> = measured_views
+        .iter()
+        .filter(|l| !l.contains(" status=missing "))
+        .filter_map(|l| view_field(l, "gap_ns="))
+        .map(|g: i64| g.unsigned_abs() as f64 / 1e6)
+        .collect();
+    let views_late = measured_views
+        .iter()
+        .filter(|l| l.contains(" status=late "))
+        .count();
+    let fused_cameras = fused_gap_ms.len();
     let mut publish_sorted = publish_ms.clone();
     let mut view_ms: Vec<f64> = view_lines
         .iter()
@@ -367,9 +418,8 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         .filter(|(swept, _)| *swept >= c0.wall_ns)
         .map(|(_, ms)| ms)
         .collect();
-    let mut view_transport_ms: Vec<f64> = view_lines
+    let mut view_transport_ms: Vec<f64> = measured_views
         .iter()
-        .filter(|l| parse_view_sub_line(l).is_some_and(|(swept, _)| swept >= c0.wall_ns))
         .filter_map(|l| parse_view_transport_ms(l))
         .collect();
     Ok(Figures {
@@ -404,6 +454,14 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         scans_dropped: summary.counters.scans_dropped,
         jobs_dropped: summary.counters.jobs_dropped,
         decodes_shared: summary.counters.decodes_shared,
+        view_decodes_shared: summary.counters.view_decodes_shared,
+        view_gap_p50_ms: percentile(&mut view_gap_ms, 50.0),
+        view_gap_p99_ms: percentile(&mut view_gap_ms, 99.0),
+        views_late,
+        fused_gap_p50_ms: percentile(&mut fused_gap_ms, 50.0),
+        fused_gap_p99_ms: percentile(&mut fused_gap_ms, 99.0),
+        fused_late,
+        fused_cameras,
     })
 }
 
@@ -447,10 +505,17 @@ fn parse_view_sub_line(line: &str) -> Option<(u64, f64)> {
 
 /// Sent → received of a view subscriber line, ms.
 fn parse_view_transport_ms(line: &str) -> Option<f64> {
-    let field = |k: &str| line.split_whitespace().find_map(|w| w.strip_prefix(k));
-    let sent: u64 = field("publish_ns=")?.parse().ok()?;
-    let received: u64 = field("received_ns=")?.parse().ok()?;
+    let sent: u64 = view_field(line, "publish_ns=")?;
+    let received: u64 = view_field(line, "received_ns=")?;
     Some(received.checked_sub(sent)? as f64 / 1e6)
+}
+
+/// The value after `key` (`"gap_ns="`) in a view subscriber line.
+fn view_field<T: std::str::FromStr>(line: &str, key: &str) -> Option<T> {
+    line.split_whitespace()
+        .find_map(|w| w.strip_prefix(key))?
+        .parse()
+        .ok()
 }
 
 /// A subscriber process whose stdout is read from the start, so a full
@@ -558,6 +623,22 @@ fn table(f: &Figures) -> String {
         "",
     );
     s += &row(
+        "sync gap |chosen frame − target| of the views, p50 / p99 (late)",
+        format!(
+            "{:.2} / {:.2} ms ({} of {} late)",
+            f.view_gap_p50_ms, f.view_gap_p99_ms, f.views_late, f.views_measured
+        ),
+        "",
+    );
+    s += &row(
+        "sync gap of the fused frames' cameras, p50 / p99 (late)",
+        format!(
+            "{:.2} / {:.2} ms ({} of {} late)",
+            f.fused_gap_p50_ms, f.fused_gap_p99_ms, f.fused_late, f.fused_cameras
+        ),
+        "",
+    );
+    s += &row(
         "scan end → published (daemon side), p50 / p99",
         format!("{:.2} / {:.2} ms", f.publish_p50_ms, f.publish_p99_ms),
         "",
@@ -615,6 +696,15 @@ fn table(f: &Figures) -> String {
             "{} ({:.2} per frame)",
             f.decodes_shared,
             f.decodes_shared as f64 / f.published.max(1) as f64
+        ),
+        "",
+    );
+    s += &row(
+        "views whose image was copied from the fused frame's decode (sector after the cut)",
+        format!(
+            "{} ({:.2} per frame)",
+            f.view_decodes_shared,
+            f.view_decodes_shared as f64 / f.published.max(1) as f64
         ),
         "",
     );

@@ -3,7 +3,7 @@
 //! line per view, so the parent measures sector-swept → receipt in another
 //! process and can check every view against the recording:
 //!
-//! `view cam=0 scan=41 seq=3 status=fresh frame_ns=… swept_ns=… received_ns=… latency_ms=0.812 rgb=<hex> depth_px=1234`
+//! `view cam=0 scan=41 seq=3 status=fresh frame_ns=… gap_ns=… swept_ns=… received_ns=… latency_ms=0.812 rgb=<hex> depth_px=1234`
 //!
 //! Ends when no view has come for a few seconds on any camera.
 
@@ -78,10 +78,11 @@ fn camera_loop(camera: usize, sub: &ViewSubscriber) -> anyhow::Result<()> {
             ),
         };
         let line = format!(
-            "view cam={camera} scan={} seq={} status={status} frame_ns={} swept_ns={} publish_ns={} received_ns={} latency_ms={:.3} rgb={rgb:016x} depth_px={depth_px}\n",
+            "view cam={camera} scan={} seq={} status={status} frame_ns={} gap_ns={} swept_ns={} publish_ns={} received_ns={} latency_ms={:.3} rgb={rgb:016x} depth_px={depth_px}\n",
             h.scan_seq,
             h.sequence,
             h.camera.frame_time_ns,
+            h.camera.gap_ns,
             h.swept_ns,
             h.publish_ns,
             h.swept_ns + view.latency_ns(),

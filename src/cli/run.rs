@@ -162,6 +162,7 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
             SyncThreshold::Auto => ThresholdMode::Auto,
             SyncThreshold::Fixed(d) => ThresholdMode::FixedNs(d.as_nanos() as u64),
         },
+        max_wait_after_sweep_ns: c.view_max_wait.map(|d| d.as_nanos() as u64),
         ..SyncConfig::default()
     };
     p.workers = match c.workers {
@@ -381,11 +382,13 @@ mod tests {
     fn other_daemon_settings_reach_the_pipeline() {
         let c = daemon_config(
             "[sync]\nthreshold = \"fixed\"\nthreshold_ms = 12.5\nlidar_delay_ms = 1.5\n\
+             view_max_wait_ms = 0.5\n\
              [pipeline]\nworkers = 3\nreorder_packets = 0\n[record]\ndir = \"/tmp/hv-rec\"\n",
         );
         let p = pipeline_config(&c, Some(Duration::from_secs(2)));
         assert_eq!(p.sync.threshold, ThresholdMode::FixedNs(12_500_000));
         assert_eq!(p.lidar_delay_ns, 1_500_000);
+        assert_eq!(p.sync.max_wait_after_sweep_ns, Some(500_000));
         assert_eq!(p.workers, 3);
         assert_eq!(p.reorder_packets, 0);
         assert_eq!(p.record, Some(PathBuf::from("/tmp/hv-rec")));

@@ -77,6 +77,7 @@ struct SyncSection {
     threshold: Option<String>,
     threshold_ms: Option<f64>,
     lidar_delay_ms: Option<f64>,
+    view_max_wait_ms: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -238,6 +239,21 @@ impl ConfigFile {
                 ))
             }
         };
+        let view_max_wait = match self.sync.view_max_wait_ms {
+            None => None,
+            Some(ms) if ms.is_finite() && (0.0..=100.0).contains(&ms) => {
+                Some(Duration::from_secs_f64(ms / 1000.0))
+            }
+            Some(ms) => {
+                return Err(ctx.err(
+                    "sync.view_max_wait_ms",
+                    format!(
+                        "must be in [0, 100] ms (leave it out to wait for the nearest frame), \
+                         got {ms}"
+                    ),
+                ))
+            }
+        };
         let sync = sync(&ctx, self.sync)?;
         if let (LidarInput::Pcap { pace: a, .. }, CameraInput::Recording { pace: b, .. }) =
             (&lidar, &cameras)
@@ -301,6 +317,7 @@ impl ConfigFile {
             transport,
             sync,
             lidar_delay,
+            view_max_wait,
             workers,
             reorder_packets,
             record_dir,

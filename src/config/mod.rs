@@ -70,6 +70,10 @@ pub struct DaemonConfig {
     /// (packet duration + link latency, measured once per rig), subtracted
     /// from every sync target.
     pub lidar_delay: Duration,
+    /// The longest a streaming view waits, once its sector is swept, for a
+    /// frame nearer its target (`sync.view_max_wait_ms`); `None` waits for
+    /// the nearest frame.
+    pub view_max_wait: Option<Duration>,
     /// Fusion worker threads.
     pub workers: Workers,
     /// Packets of reordering the scan and sector assembly tolerates

@@ -366,6 +366,9 @@ fn sync_workers_record_errors() {
         ("[pipeline]\nreorder_packets = -1", "pipeline.reorder_packets", "got -1"),
         ("[record]\ndir = \"\"", "record.dir", "empty"),
         ("[sync]\nlidar_delay_ms = -1.0", "sync.lidar_delay_ms", "[0, 100]"),
+        ("[sync]\nview_max_wait_ms = -0.5", "sync.view_max_wait_ms", "got -0.5"),
+        ("[sync]\nview_max_wait_ms = 250.0", "sync.view_max_wait_ms", "[0, 100]"),
+        ("[sync]\nview_max_wait_ms = nan", "sync.view_max_wait_ms", "NaN"),
         (
             "[lidar_input]\nsource = \"pcap\"\npath = \"../fixtures/demo/lidar.pcap\"\npace = \"fast\"\n\
              [camera_input]\nsource = \"recording\"\ndir = \"../fixtures/demo/cameras\"",

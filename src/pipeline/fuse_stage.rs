@@ -240,6 +240,14 @@ struct Pending<'p> {
     decoded: Vec<Option<u64>>,
 }
 
+/// An image the fused frame decoded at scan end for a camera whose view
+/// was not decided yet (its sector ends after the cut), kept for that view.
+struct Kept {
+    revolution: i64,
+    frame_seq: u64,
+    rgb: Vec<u8>,
+}
+
 /// Borrows the publishers of the thread that runs it.
 pub(super) struct FuseStage<'p> {
     publishers: &'p FusePublishers,
@@ -252,6 +260,12 @@ pub(super) struct FuseStage<'p> {
     /// The scan's points by azimuth, shared by the cameras' fusions.
     index: SectorIndex,
     tracked: TrackedSamples,
+    /// Run beside the streaming views: keep, per camera, the image decoded
+    /// at scan end when that camera's view is still to come.
+    keep_for_views: bool,
+    kept: Vec<Option<Kept>>,
+    /// Per camera, the newest revolution its view asked for an image.
+    viewed: Vec<Option<i64>>,
 }
 
 /// What one camera's work ended with.
@@ -265,6 +279,7 @@ enum CameraOutcome {
 
 impl<'p> FuseStage<'p> {
     pub fn new(publishers: &'p FusePublishers, setup: FuseSetup) -> FuseStage<'p> {
+        let cameras = setup.cameras.len();
         let scratch = setup
             .cameras
             .iter()
@@ -279,7 +294,17 @@ impl<'p> FuseStage<'p> {
             fused_through: None,
             index: SectorIndex::new(),
             tracked: TrackedSamples::default(),
+            keep_for_views: false,
+            kept: (0..cameras).map(|_| None).collect(),
+            viewed: vec![None; cameras],
         }
+    }
+
+    /// Runs beside the streaming views: an image decoded at scan end for a
+    /// camera whose view comes later is kept for it (one image per camera).
+    pub fn beside_views(mut self) -> Self {
+        self.keep_for_views = true;
+        self
     }
 
     /// Processes jobs until the channel closes.
@@ -313,9 +338,18 @@ impl<'p> FuseStage<'p> {
         revolution: i64,
         frame_seq: u64,
     ) -> Option<Result<&[u8], String>> {
+        if let Some(v) = self.viewed.get_mut(camera) {
+            *v = Some(v.map_or(revolution, |v| v.max(revolution)));
+        }
         if self.fused_through.is_some_and(|f| revolution <= f) {
-            // Its scan has gone already: a sector ending after the cut.
-            return None;
+            // Its scan has gone already: a sector ending after the cut. The
+            // fused frame may have kept the image it decoded.
+            let kept = self.kept.get(camera)?.as_ref()?;
+            if (kept.revolution, kept.frame_seq) != (revolution, frame_seq) {
+                return None;
+            }
+            self.setup.stats.bump(Counter::view_decodes_shared);
+            return Some(Ok(&kept.rgb));
         }
         match self.pending.as_ref().map(|p| p.revolution) {
             Some(r) if r == revolution => {}
@@ -409,6 +443,9 @@ impl<'p> FuseStage<'p> {
                 &self.setup.stats,
             )
         };
+        if self.keep_for_views {
+            self.keep_images(&mut sample, job, &ready, &outcomes);
+        }
         for (camera, outcome) in outcomes.iter().enumerate() {
             if let CameraOutcome::DecodeFailed(reason) = outcome {
                 self.setup.stats.bump(Counter::decode_errors);
@@ -470,6 +507,52 @@ impl<'p> FuseStage<'p> {
             }
         }
         Ok(())
+    }
+
+    /// Keeps the images decoded at scan end for the cameras whose view of
+    /// this revolution has not asked for one yet.
+    fn keep_images(
+        &mut self,
+        sample: &mut FusedSample<'p>,
+        job: &FuseJob,
+        ready: &[Option<u64>],
+        outcomes: &[CameraOutcome],
+    ) {
+        let revolution = job.scan.revolution;
+        for (camera, outcome) in outcomes.iter().enumerate() {
+            let Some(seq) = job
+                .decisions
+                .iter()
+                .find(|d| d.camera == camera)
+                .and_then(|d| d.frame)
+                .map(|f| f.seq)
+            else {
+                continue;
+            };
+            let decoded_here = ready.get(camera).copied().flatten() != Some(seq);
+            let view_to_come = self
+                .viewed
+                .get(camera)
+                .is_some_and(|v| v.is_none_or(|v| v < revolution));
+            if !(matches!(outcome, CameraOutcome::Fused) && decoded_here && view_to_come) {
+                continue;
+            }
+            let Some(rgb) = sample.camera_mut(camera).ok().and_then(|l| l.rgb) else {
+                continue;
+            };
+            let Some(slot) = self.kept.get_mut(camera) else {
+                continue;
+            };
+            let kept = slot.get_or_insert_with(|| Kept {
+                revolution,
+                frame_seq: seq,
+                rgb: Vec::new(),
+            });
+            kept.revolution = revolution;
+            kept.frame_seq = seq;
+            kept.rgb.clear();
+            kept.rgb.extend_from_slice(rgb);
+        }
     }
 
     fn publish_cloud(&mut self, scan: &Scan) -> Result<usize, TransportError> {

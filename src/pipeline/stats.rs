@@ -255,6 +255,9 @@ pub struct Counters {
     /// Fused-frame cameras whose chosen frame was already decoded for its
     /// streaming view (no second decode at scan end).
     pub decodes_shared: u64,
+    /// Streaming views whose image was copied from the fused frame's decode
+    /// (a sector ending after the scan's cut) instead of decoded again.
+    pub view_decodes_shared: u64,
 }
 
 macro_rules! atomic_counters {
@@ -299,6 +302,7 @@ atomic_counters!(
     views_published,
     sectors_dropped,
     decodes_shared,
+    view_decodes_shared,
 );
 
 /// Shared statistics: atomics for counters, a mutex per histogram (each is

@@ -80,7 +80,10 @@ impl ViewStage<'_> {
             measured_crossing_ns(&msg.points, ctx.roi.center_deg(), DEFAULT_HALF_WINDOW_DEG)
                 .unwrap_or(msg.end_ns)
                 .saturating_sub(self.delay_ns);
-        if let Err(e) = self.sync.sector_swept(msg.camera, revolution, target) {
+        if let Err(e) = self
+            .sync
+            .sector_swept(msg.camera, revolution, target, msg.end_ns)
+        {
             tracing::warn!("views: {e}");
             return;
         }
@@ -350,7 +353,7 @@ impl ViewParts {
             stats,
             jpeg: Vec::new(),
             tracked: (0..n).map(|_| TrackedSamples::default()).collect(),
-            fuse,
+            fuse: fuse.map(FuseStage::beside_views),
         }
     }
 }

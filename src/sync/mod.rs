@@ -112,6 +112,16 @@ pub struct SyncConfig {
     /// frame cannot be nearer the target than the newest one. Same choice
     /// as waiting, made up to half a frame interval sooner.
     pub early_decision: bool,
+    /// In streaming mode, the longest a sector's decision waits, after the
+    /// sweep has left the sector, for a frame that could be nearer its
+    /// target than the ones already stored. `None` waits as long as
+    /// Algorithm 1 needs to find the nearest frame (up to half a frame
+    /// interval past the target); `Some(0)` decides as soon as the sector
+    /// is swept, with the frames already there. A shorter wait bounds the
+    /// views' latency at the price of larger gaps: the frame taken can be
+    /// up to a whole interval from the target instead of half of one, and
+    /// its status says `Late` when that is beyond the threshold.
+    pub max_wait_after_sweep_ns: Option<u64>,
 }
 
 impl Default for SyncConfig {
@@ -128,6 +138,7 @@ impl Default for SyncConfig {
             delivery_slack_ns: 0,
             max_pending: 4,
             early_decision: true,
+            max_wait_after_sweep_ns: None,
         }
     }
 }
@@ -155,6 +166,15 @@ impl SyncConfig {
         }
         if self.stale_after_ns == 0 {
             return bad("stale_after_ns", "must be > 0");
+        }
+        if self
+            .max_wait_after_sweep_ns
+            .is_some_and(|w| w > self.stale_after_ns)
+        {
+            return bad(
+                "max_wait_after_sweep_ns",
+                "must not exceed stale_after_ns (a frame that late is missing anyway)",
+            );
         }
         Ok(())
     }

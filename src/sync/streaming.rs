@@ -25,6 +25,9 @@ pub struct SectorDecision {
 struct Target {
     scan_seq: u64,
     time_ns: MonoNs,
+    /// When the wait for a nearer frame ends whatever the frames say:
+    /// `swept + max_wait_after_sweep`, `MonoNs::MAX` without a bound.
+    give_up_ns: MonoNs,
 }
 
 /// Sans-IO per-camera synchronizer driven by sector-swept events.
@@ -80,12 +83,14 @@ impl StreamingSync {
     }
 
     /// The sweep of scan `scan_seq` has passed `camera`'s ROI; `target_ns`
-    /// is when it crossed the centre.
+    /// is when it crossed the centre and `swept_ns` when it left the ROI
+    /// (the start of [`SyncConfig::max_wait_after_sweep_ns`]).
     pub fn sector_swept(
         &mut self,
         camera: usize,
         scan_seq: u64,
         target_ns: MonoNs,
+        swept_ns: MonoNs,
     ) -> Result<(), SyncError> {
         let cameras = self.tracks.len();
         if camera >= cameras {
@@ -105,9 +110,14 @@ impl StreamingSync {
                 }
             }
         }
+        let give_up_ns = self
+            .config
+            .max_wait_after_sweep_ns
+            .map_or(MonoNs::MAX, |w| swept_ns.saturating_add(w));
         self.pending[camera].push_back(Target {
             scan_seq,
             time_ns: target_ns,
+            give_up_ns,
         });
         Ok(())
     }
@@ -118,7 +128,14 @@ impl StreamingSync {
             return self.forced.remove(i);
         }
         let target = *self.pending.get(camera)?.front()?;
-        match self.tracks[camera].decide(target.time_ns, now, &self.config) {
+        // Past the bound, decide as if no more frames could come: the
+        // nearest stored frame, or missing when there is none near enough.
+        let at = if now >= target.give_up_ns {
+            MonoNs::MAX
+        } else {
+            now
+        };
+        match self.tracks[camera].decide(target.time_ns, at, &self.config) {
             Outcome::Decided(decision) => {
                 self.pending[camera].pop_front();
                 Some(SectorDecision {
@@ -161,7 +178,7 @@ impl StreamingSync {
             // either "decidable now" or the deadline.
             let t = match track.decide(target.time_ns, 0, &self.config) {
                 Outcome::Decided(_) => 0,
-                Outcome::WaitUntil(t) => t,
+                Outcome::WaitUntil(t) => t.min(target.give_up_ns),
             };
             best = Some(best.map_or(t, |b| b.min(t)));
         }
