@@ -89,6 +89,13 @@ fn a_fast_replay_accounts_for_every_scan_and_decides_alike_twice() {
         frames,
         "every frame fed"
     );
+    // The capture is streamed from the file: every data packet of it fed.
+    let data_packets = velodyne::pcap::read_udp_file(dir.join("lidar.pcap"))
+        .unwrap()
+        .iter()
+        .filter(|d| d.payload.len() == velodyne::packet::DATA_PACKET_LEN && d.ts_ns.is_some())
+        .count() as u64;
+    assert_eq!(c.packets, data_packets, "every LiDAR packet fed");
     assert_eq!(
         c.scans_dropped + c.jobs_dropped + c.frames_dropped,
         0,
@@ -122,4 +129,38 @@ fn a_fast_replay_accounts_for_every_scan_and_decides_alike_twice() {
     assert_eq!(n.counters.decodes_shared, 0);
     assert_eq!(n.counters.view_decodes_shared, 0);
     assert_eq!(da, dn, "the views do not change the whole-scan decisions");
+}
+
+/// A capture cut short is refused before anything starts, naming the file,
+/// as a real-time replay refuses it.
+#[test]
+fn a_truncated_capture_is_refused_at_start_with_its_path() {
+    let dir = fixture();
+    let bytes = std::fs::read(dir.join("lidar.pcap")).unwrap();
+    let scratch = std::env::temp_dir().join(format!("hv-fast-trunc-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch).unwrap();
+    let cut = scratch.join("cut.pcap");
+    // Half-way, inside some record.
+    std::fs::write(&cut, &bytes[..bytes.len() / 2 + 7]).unwrap();
+    for rate in [ReplayRate::AsFastAsPossible, ReplayRate::RealTime] {
+        let rig = Rig::load(&dir.join("rig.toml")).unwrap();
+        let mut config = PipelineConfig::new(
+            rig,
+            LidarSource::Pcap {
+                path: cut.clone(),
+                rate,
+            },
+            CameraSource::Recording {
+                dir: dir.join("cameras"),
+                rate,
+            },
+        );
+        config.prefix = format!("hv-fast-trunc-{}-{rate:?}", std::process::id());
+        let e = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None)
+            .expect_err("a truncated capture must be refused");
+        let msg = e.to_string();
+        assert!(msg.contains("cut.pcap"), "{rate:?}: {msg}");
+        assert!(msg.contains("truncated"), "{rate:?}: {msg}");
+    }
+    std::fs::remove_dir_all(&scratch).ok();
 }

@@ -11,6 +11,8 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 
 use faults_common::*;
 use hydraview::faults::{apply, Fault, FaultRng};
+use velodyne::packet::PRODUCT_ID_OFFSET;
+use velodyne::Model;
 
 #[test]
 fn clean_capture_counts_no_fault() {
@@ -97,8 +99,9 @@ fn wrong_product_id_is_rejected_when_the_model_is_read_from_packets() {
     let bad = apply(&mut packets, Fault::WrongProduct(25), &mut FaultRng::new(5));
     assert_eq!(bad, 25);
     let mut rig = rig();
-    // A rig that pins the model decodes every packet as that model (the
-    // product byte is not checked then); "auto" reads it from each packet.
+    // A rig that pins the model decodes every packet as that model (an id
+    // naming no model is not even counted then); "auto" reads it from each
+    // packet.
     rig.lidar.model = "auto".to_owned();
     let o = run_pcap("product", rig, &packets);
     let l = &o.summary.lidar;
@@ -106,6 +109,51 @@ fn wrong_product_id_is_rejected_when_the_model_is_read_from_packets() {
     assert_eq!(o.summary.counters.bad_packets, bad);
     assert_eq!(l.decoded, packets.len() as u64 - bad);
     assert_eq!(l.clock_resets, 0, "{l:?}");
+    assert_every_scan_accounted(&o.summary);
+    assert_all_cameras_synchronized(&o);
+}
+
+#[test]
+fn product_id_contradicting_the_pinned_model_is_counted_logged_and_decoded() {
+    let _g = serial();
+    capture_log();
+    let mut packets = clean_packets();
+    let n = packets.len() as u64;
+    // The fixture is a VLP-16 and its rig pins "VLP-16": 25 packets spread
+    // over the capture say they come from a VLP-32C.
+    let step = packets.len() / 26;
+    let picks: Vec<usize> = (1..=25).map(|k| k * step).collect();
+    for &i in &picks {
+        packets[i].payload[PRODUCT_ID_OFFSET] = Model::Vlp32c.product_id();
+    }
+    let rig = rig();
+    assert_eq!(rig.lidar.model, "VLP-16");
+    let mark = captured_log().len();
+    let o = run_pcap("mismatch", rig, &packets);
+    let l = &o.summary.lidar;
+    assert_eq!(l.product_mismatch, picks.len() as u64, "{l:?}");
+    assert_eq!((l.malformed, l.unknown_product), (0, 0), "{l:?}");
+    assert_eq!(l.decoded, n, "every packet decoded as the pinned model");
+    assert_eq!(o.summary.counters.bad_packets, 0);
+    assert_eq!(l.clock_resets, 0, "{l:?}");
+    assert!(o.summary.counters.published > 0, "{:?}", o.summary.counters);
+    // Logged, naming both models, at most once a second of the run.
+    let log = captured_log()[mark..].to_owned();
+    let warnings = log
+        .lines()
+        .filter(|l| {
+            l.contains("WARN")
+                && l.contains(
+                    "LiDAR packets report product 0x28 (VLP-32C) but the rig pins \
+                     lidar.model = VLP-16: check the rig file; decoding as VLP-16",
+                )
+        })
+        .count() as u64;
+    let bound = o.summary.elapsed_ns.div_ceil(1_000_000_000) + 1;
+    assert!(
+        (1..=bound.min(picks.len() as u64)).contains(&warnings),
+        "{warnings} mismatch warnings (bound {bound}):\n{log}"
+    );
     assert_every_scan_accounted(&o.summary);
     assert_all_cameras_synchronized(&o);
 }

@@ -2,6 +2,7 @@
 //! phase, drops, stalls and late deliveries, driven through the sans-IO
 //! synchronizers exactly as the pipeline would drive them.
 
+use hydraview::sim::rng::Rng;
 use hydraview::sync::{
     FrameStamp, ScanSync, StreamingSync, SyncConfig, SyncError, SyncStatus, Synchronizer,
     ThresholdEstimator, ThresholdMode,
@@ -11,27 +12,6 @@ const MS: u64 = 1_000_000;
 const PERIOD: f64 = 1e9 / 30.0;
 const SCAN: u64 = 100 * MS;
 const CAMS: usize = 6;
-
-/// SplitMix64 with Box–Muller: reproducible noise without a dependency.
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn normal(&mut self) -> f64 {
-        let u1 = self.uniform().max(1e-300);
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
 
 /// Frame times of one camera: normal intervals, a phase, optional drops and
 /// an optional stall time after which no frame comes.
@@ -157,7 +137,7 @@ fn nearest(frames: &[FrameStamp], target: u64) -> FrameStamp {
 
 #[test]
 fn jittered_cameras_get_nearest_frame_within_threshold() {
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let t0 = 1_000_000_000u64;
     let scans = 60;
     let frames = six_cameras(&mut rng, t0, scans, 1.5e6, 0.0);
@@ -186,7 +166,7 @@ fn jittered_cameras_get_nearest_frame_within_threshold() {
 /// arrive 20 ms after their stamp and the slack lets waiting catch them.
 #[test]
 fn early_decision_picks_what_waiting_picks_sooner() {
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let t0 = 1_000_000_000u64;
     let scans = 80;
     let frames = six_cameras(&mut rng, t0, scans, 1.0e6, 0.02);
@@ -292,7 +272,7 @@ fn a_burst_in_the_history_disables_early_decisions() {
 
 #[test]
 fn dropped_frames_still_give_nearest_and_flag_late_gaps() {
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let t0 = 1_000_000_000u64;
     let scans = 80;
     let frames = six_cameras(&mut rng, t0, scans, 1.0e6, 0.15);
@@ -333,7 +313,7 @@ fn dropped_frames_still_give_nearest_and_flag_late_gaps() {
 
 #[test]
 fn threshold_stays_sane_with_drops() {
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let frames = camera_frames(&mut rng, 0, 20_000 * MS, 1.0e6, 0.1, None);
     let mut sync = Synchronizer::new(1, SyncConfig::default()).unwrap();
     for f in &frames {
@@ -346,7 +326,7 @@ fn threshold_stays_sane_with_drops() {
 
 #[test]
 fn stalled_camera_is_missing_and_does_not_hold_the_others() {
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     let t0 = 1_000_000_000u64;
     let scans = 40;
     let stall = t0 + 1_000 * MS;
@@ -543,7 +523,7 @@ fn bad_input_is_a_typed_error() {
 #[test]
 fn threshold_estimate_converges_to_the_generated_distribution() {
     for (seed, sigma) in [(1u64, 0.5e6), (2, 1.0e6), (3, 2.0e6)] {
-        let mut rng = Rng(seed);
+        let mut rng = Rng::new(seed);
         let mut est = ThresholdEstimator::new(300, 10);
         let mut t = 0u64;
         let mut seq = 0u64;
@@ -574,7 +554,7 @@ fn threshold_estimate_converges_to_the_generated_distribution() {
 
 /// Six jittered 30 fps cameras over `scans` revolutions.
 fn streaming_frames(seed: u64, t0: u64, scans: u64) -> Vec<Vec<FrameStamp>> {
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     (0..CAMS)
         .map(|_| {
             camera_frames(

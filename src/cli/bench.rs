@@ -119,6 +119,8 @@ struct Figures {
     window_s: f64,
     vm_hwm_mb: f64,
     vm_rss_mb: f64,
+    /// VmHWM was reset after the set-up, before the pipeline started.
+    hwm_reset: bool,
     shm_mb: f64,
     published: u64,
     received: usize,
@@ -284,6 +286,9 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     if let Some(n) = args.reorder_packets {
         config.reorder_packets = n;
     }
+    // The peak memory measured is the pipeline's, not the set-up's (the
+    // recording generated or looped above).
+    let hwm_reset = super::bench_stats::reset_peak_rss();
     let mut viewer = collect(spawn_viewer(&prefix)?)?;
     let mut view_sub = if args.no_views {
         None
@@ -448,6 +453,7 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         window_s: wall / 1e9,
         vm_hwm_mb,
         vm_rss_mb,
+        hwm_reset,
         shm_mb: summary.shared_memory_bytes as f64 / 1e6,
         published: summary.counters.published,
         received: lines.len(),
@@ -657,7 +663,11 @@ fn table(f: &Figures) -> String {
         "≤ 12 %",
     );
     s += &row(
-        "resident memory VmHWM / VmRSS",
+        if f.hwm_reset {
+            "resident memory VmHWM (since the pipeline started) / VmRSS"
+        } else {
+            "resident memory VmHWM (set-up included: clear_refs refused) / VmRSS"
+        },
         format!("{:.1} / {:.1} MB", f.vm_hwm_mb, f.vm_rss_mb),
         "≤ 150 MB",
     );

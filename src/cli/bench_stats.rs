@@ -89,6 +89,13 @@ pub fn memory_mb() -> anyhow::Result<(f64, f64)> {
     Ok((kb("VmHWM")? as f64 / 1024.0, kb("VmRSS")? as f64 / 1024.0))
 }
 
+/// Resets this process's peak resident set (`VmHWM`) to its current size
+/// (Linux ≥ 4.0: `5` written to `/proc/self/clear_refs`), so a later
+/// [`memory_mb`] measures what came after. False when the kernel refused.
+pub fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
 /// A `Key:   123 kB` line of `/proc/*/status`.
 pub fn status_kb(status: &str, key: &str) -> Option<u64> {
     status.lines().find_map(|l| {

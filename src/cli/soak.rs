@@ -88,6 +88,7 @@ impl Totals {
         t.kernel_drops += l.kernel_drops;
         t.malformed += l.malformed;
         t.unknown_product += l.unknown_product;
+        t.product_mismatch += l.product_mismatch;
         t.bad_timestamp += l.bad_timestamp;
         t.lost_packets += l.lost_packets;
         t.duplicates += l.duplicates;
@@ -282,11 +283,12 @@ fn print_report(t: &Totals, rss: &[(f64, Rss)], elapsed: f64) {
     );
     let l = &t.lidar;
     println!(
-        "lidar: malformed {} (unknown product {}), bad timestamp {}, lost {}, duplicates {}, \
-         reordered {}, late {}, assembler resets {}, clock resets {}, incomplete scans {}, \
-         kernel drops {}",
+        "lidar: malformed {} (unknown product {}), product contradicting the rig's model {}, \
+         bad timestamp {}, lost {}, duplicates {}, reordered {}, late {}, assembler resets {}, \
+         clock resets {}, incomplete scans {}, kernel drops {}",
         l.malformed,
         l.unknown_product,
+        l.product_mismatch,
         l.bad_timestamp,
         l.lost_packets,
         l.duplicates,

@@ -8,9 +8,10 @@
 
 use std::sync::{Arc, Mutex};
 
-use velodyne::stream::LidarStream;
+use velodyne::stream::{LidarStream, ProductMismatch};
 use velodyne::udp::Receiver;
 
+use super::ratelimit::{RateLimit, LOG_INTERVAL_NS};
 use super::stats::Counters;
 
 /// The LiDAR path's fault counters, from socket to scan.
@@ -35,6 +36,10 @@ pub struct LidarCounters {
     pub wrong_length: u64,
     /// Of those, an unknown or unexpected product id.
     pub unknown_product: u64,
+    /// Packets decoded as the rig's pinned model (`lidar.model`) whose
+    /// product id names another known model: the wrong sensor or the wrong
+    /// rig file. Not drops: they are among [`decoded`](Self::decoded).
+    pub product_mismatch: u64,
     /// Packets whose device time the clock mapper rejected.
     pub bad_timestamp: u64,
     /// Packets missing from the device-time sequence.
@@ -85,6 +90,7 @@ impl LidarCounters {
             malformed: s.malformed,
             wrong_length: s.wrong_length,
             unknown_product: s.unknown_product,
+            product_mismatch: s.product_mismatch,
             bad_timestamp: s.bad_timestamp,
             lost_packets: a.lost_packets,
             duplicates: a.duplicates,
@@ -96,6 +102,46 @@ impl LidarCounters {
             incomplete_scans: a.incomplete_scans,
         }
     }
+}
+
+/// Warns, at most once per [`LOG_INTERVAL_NS`], while packets keep
+/// contradicting the rig's pinned LiDAR model: they decode without error,
+/// so no other message would show that the geometry is likely wrong.
+#[derive(Debug, Default)]
+pub(super) struct ProductWatch {
+    /// The stream's mismatch count when last checked.
+    seen: u64,
+}
+
+impl ProductWatch {
+    /// Checks `stream` for mismatches since the last call (`now_ns`:
+    /// monotonic, for the rate limit). A counter compare when there are
+    /// none, so it may run per packet.
+    pub fn check(&mut self, stream: &LidarStream, now_ns: u64) {
+        let total = stream.stats().product_mismatch;
+        if total == self.seen {
+            return;
+        }
+        self.seen = total;
+        let Some(m) = stream.last_product_mismatch() else {
+            return;
+        };
+        static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
+        // The running total says how many; the held-back count would only
+        // count checks.
+        if LIMIT.allow(now_ns).is_some() {
+            tracing::warn!("{} (packets so far: {total})", mismatch_message(&m));
+        }
+    }
+}
+
+/// What an operator is told about `m`.
+fn mismatch_message(m: &ProductMismatch) -> String {
+    format!(
+        "LiDAR packets report product 0x{:02X} ({}) but the rig pins lidar.model = {}: check the \
+         rig file; decoding as {}",
+        m.product_id, m.reported, m.configured, m.configured
+    )
 }
 
 /// Where a camera task leaves its health counters for the summary (set
@@ -175,6 +221,20 @@ mod tests {
         assert_eq!(ScanLedger::of(&c).unaccounted(), 0);
         let lost = Counters { published: 5, ..c };
         assert_eq!(ScanLedger::of(&lost).unaccounted(), 1);
+    }
+
+    #[test]
+    fn mismatch_message_names_both_models() {
+        let m = ProductMismatch {
+            product_id: 0x28,
+            reported: velodyne::Model::Vlp32c,
+            configured: velodyne::Model::Vlp16,
+        };
+        assert_eq!(
+            mismatch_message(&m),
+            "LiDAR packets report product 0x28 (VLP-32C) but the rig pins lidar.model = VLP-16: \
+             check the rig file; decoding as VLP-16"
+        );
     }
 
     #[test]

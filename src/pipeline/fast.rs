@@ -56,7 +56,9 @@ impl CameraReplay {
 
 /// What the replay thread owns.
 struct FastReplay {
-    packets: Vec<(u64, Vec<u8>)>,
+    /// Read from the file as the replay goes, one packet ahead so that it
+    /// can be merged with the frames by time.
+    packets: sources::CapturePackets,
     cameras: Vec<CameraReplay>,
     clock: ReplayClock,
     stream: LidarStream,
@@ -131,7 +133,7 @@ pub(super) fn start(
     let (layout, publishers) = open_transport(&config)?;
     let mut shared_memory_bytes = publishers.shared_memory_bytes();
 
-    let capture = sources::read_capture(path)?;
+    let capture = sources::Capture::open(path)?;
     let clock = ReplayClock {
         origin_ns: capture.span.first_ns,
         start_ns: started_ns,
@@ -185,7 +187,7 @@ pub(super) fn start(
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let counters = LidarSlot::default();
     let replay = FastReplay {
-        packets: capture.packets,
+        packets: capture.packets()?,
         cameras,
         clock,
         stream,
@@ -233,20 +235,31 @@ pub(super) fn start(
 
 /// The next input in recorded-time order.
 enum Next {
-    Packet(usize),
+    Packet,
     Frame(usize),
 }
 
 impl FastReplay {
+    /// Reads the next data packet; its capture time, or `None` at the end
+    /// of the capture.
+    fn read_packet(&mut self) -> Option<u64> {
+        match self.packets.next_packet()? {
+            Ok(ts) => Some(ts),
+            Err(e) => {
+                // The file changed since it was checked at start.
+                tracing::warn!("fast replay: the LiDAR capture ends early: {e}");
+                None
+            }
+        }
+    }
+
     fn run(mut self, mut sync: SyncStage, mut down: Downstream<'_>, jobs: Receiver<FuseJob>) {
-        let mut packet = 0usize;
+        let mut ahead = self.read_packet();
         let mut seqs = vec![0u64; self.cameras.len()];
         let mut bytes = Vec::new();
+        let mut product_watch = super::accounting::ProductWatch::default();
         while !self.stop.load(Ordering::Relaxed) {
-            let mut next: Option<(u64, Next)> = self
-                .packets
-                .get(packet)
-                .map(|p| (p.0, Next::Packet(packet)));
+            let mut next: Option<(u64, Next)> = ahead.map(|t| (t, Next::Packet));
             for (c, cam) in self.cameras.iter().enumerate() {
                 if let Some(t) = cam.next_due() {
                     if next.as_ref().is_none_or(|(best, _)| t < *best) {
@@ -265,15 +278,15 @@ impl FastReplay {
                 down.on_job(job);
             }
             match which {
-                Next::Packet(i) => {
-                    packet += 1;
+                Next::Packet => {
                     self.stats.bump(Counter::packets);
                     self.last_packet_ns.store(monotonic_ns(), Ordering::Relaxed);
-                    let payload = &self.packets[i].1;
-                    if self.stream.push(payload, now).is_err() {
+                    if self.stream.push(self.packets.payload(), now).is_err() {
                         self.stats.bump(Counter::bad_packets);
                     }
+                    product_watch.check(&self.stream, now);
                     self.forward(&mut sync, &mut down, now);
+                    ahead = self.read_packet();
                 }
                 Next::Frame(c) => {
                     let cam = &mut self.cameras[c];

@@ -81,7 +81,7 @@ pub(super) async fn start(
         LidarSource::Pcap { path, .. } => (
             SocketAddr::V4(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0)),
             None,
-            Some(sources::read_capture(path)?),
+            Some(sources::Capture::open(path)?),
         ),
     };
     let receiver =

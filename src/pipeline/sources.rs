@@ -94,28 +94,85 @@ pub(super) fn stream_config(
     })
 }
 
-/// The data packets of a capture, with their capture times.
+/// A capture to replay: its time span, found by one pass over the file.
+/// The packets are read again, as they are replayed ([`Capture::packets`]),
+/// so a capture of an hour needs no more memory than one of a second.
 pub(super) struct Capture {
-    pub packets: Vec<(u64, Vec<u8>)>,
+    path: PathBuf,
     pub span: CaptureSpan,
 }
 
-/// Reads the data packets of `path` (position packets and other traffic
-/// are not replayed: the pipeline does not use them).
-pub(super) fn read_capture(path: &Path) -> Result<Capture, PipelineError> {
-    let err = |reason: String| PipelineError::Lidar {
+impl Capture {
+    /// Reads `path` once (a damaged file is refused before anything
+    /// starts) for the time span of its data packets; position packets and
+    /// other traffic are not replayed: the pipeline does not use them.
+    pub fn open(path: &Path) -> Result<Capture, PipelineError> {
+        let mut packets = CapturePackets::open(path)?;
+        let mut span: Option<CaptureSpan> = None;
+        while let Some(p) = packets.next_packet() {
+            span = Some(CaptureSpan::extended(span, p?));
+        }
+        let span =
+            span.ok_or_else(|| capture_error(path, "no timed Velodyne data packets".to_owned()))?;
+        Ok(Capture {
+            path: path.to_path_buf(),
+            span,
+        })
+    }
+
+    /// Its data packets from the start, read as they are asked for.
+    pub fn packets(&self) -> Result<CapturePackets, PipelineError> {
+        CapturePackets::open(&self.path)
+    }
+}
+
+fn capture_error(path: &Path, reason: String) -> PipelineError {
+    PipelineError::Lidar {
         source_desc: format!("pcap {}", path.display()),
         reason,
-    };
-    let datagrams = velodyne::pcap::read_udp_file(path).map_err(|e| err(e.to_string()))?;
-    let packets: Vec<(u64, Vec<u8>)> = datagrams
-        .into_iter()
-        .filter(|d| d.payload.len() == DATA_PACKET_LEN)
-        .filter_map(|d| d.ts_ns.map(|t| (t, d.payload)))
-        .collect();
-    let span = CaptureSpan::of(packets.iter().map(|p| Some(p.0)))
-        .ok_or_else(|| err("no timed Velodyne data packets".to_owned()))?;
-    Ok(Capture { packets, span })
+    }
+}
+
+/// The timed Velodyne data packets of a capture, streamed from the file.
+pub(super) struct CapturePackets {
+    stream: velodyne::pcap::PcapStream<std::fs::File>,
+    path: PathBuf,
+    payload: Vec<u8>,
+}
+
+impl CapturePackets {
+    fn open(path: &Path) -> Result<CapturePackets, PipelineError> {
+        let stream =
+            velodyne::pcap::open_stream(path).map_err(|e| capture_error(path, e.to_string()))?;
+        Ok(CapturePackets {
+            stream,
+            path: path.to_path_buf(),
+            payload: Vec::with_capacity(DATA_PACKET_LEN),
+        })
+    }
+
+    /// Reads the next data packet: its capture time, the payload in
+    /// [`payload`](Self::payload); `None` at the end of the capture.
+    pub fn next_packet(&mut self) -> Option<Result<u64, PipelineError>> {
+        loop {
+            match self.stream.next_datagram()? {
+                Err(e) => return Some(Err(capture_error(&self.path, e.to_string()))),
+                Ok(d) if d.payload.len() == DATA_PACKET_LEN => {
+                    if let Some(ts) = d.ts_ns {
+                        self.payload.clear();
+                        self.payload.extend_from_slice(d.payload);
+                        return Some(Ok(ts));
+                    }
+                }
+                Ok(_) => {}
+            }
+        }
+    }
+
+    /// The payload of the packet [`next_packet`](Self::next_packet) read.
+    pub fn payload(&self) -> &[u8] {
+        &self.payload
+    }
 }
 
 /// Sends a capture to `to` over UDP, paced in real time from `start_ns`.
@@ -133,10 +190,20 @@ pub(super) fn spawn_pcap_sender(
             reason: format!("bind 127.0.0.1:0: {e}"),
         }
     })?;
+    let mut packets = capture.packets()?;
     spawn("hv-pcap-replay", move || {
         let mut pacer = Pacer::new(Some(capture.span), Rate::Scaled(1.0), start_ns);
-        for (index, (ts, payload)) in capture.packets.iter().enumerate() {
-            let due = pacer.due(0, Some(*ts));
+        let mut index = 0u64;
+        while let Some(next) = packets.next_packet() {
+            let ts = match next {
+                Ok(ts) => ts,
+                Err(e) => {
+                    // The file changed since it was checked at start.
+                    tracing::warn!("pcap replay stopped after {index} packets: {e}");
+                    break;
+                }
+            };
+            let due = pacer.due(0, Some(ts));
             loop {
                 if stop.load(Ordering::Relaxed) {
                     done.store(true, Ordering::Relaxed);
@@ -148,9 +215,10 @@ pub(super) fn spawn_pcap_sender(
                 }
                 std::thread::sleep(Duration::from_nanos(due - now).min(Duration::from_millis(20)));
             }
-            if let Err(e) = socket.send_to(payload, to) {
+            if let Err(e) = socket.send_to(packets.payload(), to) {
                 tracing::warn!("pcap replay: packet {index} to {to}: {e}");
             }
+            index += 1;
         }
         done.store(true, Ordering::Relaxed);
     })
@@ -244,6 +312,7 @@ impl LidarThread {
             SocketAddr::V6(_) => SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, local.port()),
         };
         let mut idle_since: Option<u64> = None;
+        let mut product_watch = super::accounting::ProductWatch::default();
         while !self.stop.load(Ordering::Relaxed) {
             let batch = match self.receiver.recv_batch() {
                 Ok(b) => b,
@@ -288,6 +357,7 @@ impl LidarThread {
                     self.stats.bump(Counter::bad_packets);
                 }
             }
+            product_watch.check(&self.stream, monotonic_ns());
             self.forward_scans();
             self.publish_counters();
         }

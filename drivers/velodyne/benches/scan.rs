@@ -30,6 +30,7 @@ fn packets(n: u64) -> Vec<(PacketInfo, Vec<Point>)> {
                 return_mode: ReturnMode::Strongest,
                 first_azimuth_cdeg: 0,
                 last_azimuth_cdeg: 0,
+                product_id: Model::Vlp16.product_id(),
             };
             (info, pts)
         })

@@ -15,6 +15,8 @@ use crate::point::{Point, ReturnType};
 #[derive(Clone, Debug)]
 pub struct DecoderConfig {
     /// Force a model instead of reading it from each packet's product id.
+    /// Every packet is then decoded as this model, whatever its id says;
+    /// [`PacketInfo::product_mismatch`] tells when the id names another.
     pub model: Option<Model>,
     /// A per-unit calibration; the model's built-in table when `None`.
     pub calibration: Option<Calibration>,
@@ -229,6 +231,7 @@ impl Decoder {
             return_mode,
             first_azimuth_cdeg: le16(packet, 2),
             last_azimuth_cdeg: le16(packet, (BLOCKS - 1) * BLOCK_LEN + 2),
+            product_id: id,
         })
     }
 

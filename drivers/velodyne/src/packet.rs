@@ -30,4 +30,23 @@ pub struct PacketInfo {
     pub first_azimuth_cdeg: u16,
     /// Azimuth of the last block, hundredths of a degree in `[0, 36000)`.
     pub last_azimuth_cdeg: u16,
+    /// The product-id byte as sent (offset 1205). It may name another model
+    /// than [`model`](Self::model), or none, when the model is configured.
+    pub product_id: u8,
+}
+
+impl PacketInfo {
+    /// The model the packet's product id names, when that is a known model
+    /// other than the one it was decoded as: a sensor that is not what the
+    /// configuration pins. `None` for an id that names no known model (a
+    /// unit with a blank or unlisted id is read by pinning its model, which
+    /// is no contradiction) and for an id shared by the decoded model (the
+    /// Puck LITE sends the VLP-16's).
+    pub fn product_mismatch(&self) -> Option<Model> {
+        // Ids, not models, are compared: models sharing an id agree.
+        if self.product_id == self.model.product_id() {
+            return None;
+        }
+        Model::from_product_id(self.product_id)
+    }
 }

@@ -67,20 +67,24 @@ impl CaptureSpan {
         times
             .into_iter()
             .flatten()
-            .fold(None, |span: Option<CaptureSpan>, t| {
-                Some(match span {
-                    None => CaptureSpan {
-                        first_ns: t,
-                        last_ns: t,
-                        timed: 1,
-                    },
-                    Some(s) => CaptureSpan {
-                        first_ns: s.first_ns.min(t),
-                        last_ns: s.last_ns.max(t),
-                        timed: s.timed + 1,
-                    },
-                })
-            })
+            .fold(None, |span, t| Some(CaptureSpan::extended(span, t)))
+    }
+
+    /// `span` grown by one capture time `t` (a span of `t` alone when
+    /// `None`), for captures read one datagram at a time.
+    pub fn extended(span: Option<CaptureSpan>, t: u64) -> CaptureSpan {
+        match span {
+            None => CaptureSpan {
+                first_ns: t,
+                last_ns: t,
+                timed: 1,
+            },
+            Some(s) => CaptureSpan {
+                first_ns: s.first_ns.min(t),
+                last_ns: s.last_ns.max(t),
+                timed: s.timed + 1,
+            },
+        }
     }
 
     /// Mean gap between consecutive datagrams (0 for a single one).

@@ -8,6 +8,7 @@
 
 use crate::clock::{ClockConfig, ClockError, ClockMapper, Mapping};
 use crate::decode::{DecodeError, Decoder, DecoderConfig};
+use crate::model::Model;
 use crate::packet::PacketInfo;
 use crate::point::{MonoNs, Point};
 use crate::scan::{Scan, ScanAssembler, ScanConfig, ScanConfigError};
@@ -47,10 +48,28 @@ pub struct StreamStats {
     pub wrong_length: u64,
     /// Of those, packets from an unknown product or return mode.
     pub unknown_product: u64,
+    /// Packets whose product id names a known model other than the one
+    /// configured ([`DecoderConfig::model`]): the wrong sensor, or the wrong
+    /// rig file. They are decoded as the configured model all the same, so
+    /// this counts no drop (one later dropped for its timestamp is counted
+    /// here too). An id naming no known model is never counted here.
+    pub product_mismatch: u64,
     /// Packets whose timestamp could not be mapped.
     pub bad_timestamp: u64,
     /// Points decoded.
     pub points: u64,
+}
+
+/// A packet whose product id contradicts the configured model (see
+/// [`StreamStats::product_mismatch`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ProductMismatch {
+    /// The product-id byte the packet carried.
+    pub product_id: u8,
+    /// The model that id names.
+    pub reported: Model,
+    /// The configured model the packet was decoded as.
+    pub configured: Model,
 }
 
 /// Decoder + clock mapper + scan assembler.
@@ -61,6 +80,7 @@ pub struct LidarStream {
     points: Vec<Point>,
     stats: StreamStats,
     last_mapping: Option<Mapping>,
+    last_product_mismatch: Option<ProductMismatch>,
 }
 
 impl LidarStream {
@@ -73,6 +93,7 @@ impl LidarStream {
             points: Vec::with_capacity(384),
             stats: StreamStats::default(),
             last_mapping: None,
+            last_product_mismatch: None,
         })
     }
 
@@ -84,6 +105,14 @@ impl LidarStream {
             Ok(info) => info,
             Err(e) => return Err(self.count_decode_error(e)),
         };
+        if let Some(reported) = info.product_mismatch() {
+            self.stats.product_mismatch += 1;
+            self.last_product_mismatch = Some(ProductMismatch {
+                product_id: info.product_id,
+                reported,
+                configured: info.model,
+            });
+        }
         let mapping = match self.clock.observe(info.toh_us, arrival_ns) {
             Ok(m) => m,
             Err(e) => {
@@ -145,6 +174,13 @@ impl LidarStream {
     /// The mapping of the newest decoded packet.
     pub fn last_mapping(&self) -> Option<&Mapping> {
         self.last_mapping.as_ref()
+    }
+
+    /// The newest packet whose product id contradicted the configured
+    /// model, for a message naming both (the count is in
+    /// [`StreamStats::product_mismatch`]).
+    pub fn last_product_mismatch(&self) -> Option<ProductMismatch> {
+        self.last_product_mismatch
     }
 
     /// Counters.

@@ -132,6 +132,7 @@ impl Stream {
             return_mode: g.mode,
             first_azimuth_cdeg: ((first % 360_000) / 10) as u16,
             last_azimuth_cdeg: ((last % 360_000) / 10) as u16,
+            product_id: g.model.product_id(),
         };
         (info, points)
     }
@@ -761,6 +762,7 @@ fn arb_info() -> impl Strategy<Value = PacketInfo> {
             return_mode: [ReturnMode::Strongest, ReturnMode::Last, ReturnMode::Dual][r],
             first_azimuth_cdeg: first,
             last_azimuth_cdeg: last,
+            product_id: Model::ALL[m].product_id(),
         })
 }
 

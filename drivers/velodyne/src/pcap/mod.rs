@@ -161,22 +161,36 @@ pub fn read_udp_file(path: impl AsRef<Path>) -> Result<Vec<OwnedDatagram>, PcapE
 }
 
 /// [`read_udp_file`], also returning what was skipped.
+///
+/// The file is streamed ([`PcapStream`]), so memory is the datagrams
+/// themselves, not the file as well.
 pub fn read_udp_file_with_stats(
     path: impl AsRef<Path>,
 ) -> Result<(Vec<OwnedDatagram>, PcapStats), PcapError> {
     let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|source| PcapError::Open {
+    let mut stream = open_stream(path)?;
+    let mut out = Vec::new();
+    while let Some(d) = stream.next_datagram() {
+        out.push(d.map_err(|e| in_file(path, e))?.to_owned());
+    }
+    Ok((out, *stream.stats()))
+}
+
+/// Opens the capture at `path` as a [`PcapStream`], its header checked;
+/// errors carry the path. Datagram errors from the stream do not: wrap
+/// them with the path as [`PcapError::InFile`] where they are reported.
+pub fn open_stream(path: impl AsRef<Path>) -> Result<PcapStream<std::fs::File>, PcapError> {
+    let path = path.as_ref();
+    let file = std::fs::File::open(path).map_err(|source| PcapError::Open {
         path: path.to_path_buf(),
         source,
     })?;
-    let in_file = |e: PcapError| PcapError::InFile {
+    PcapStream::new(file).map_err(|e| in_file(path, e))
+}
+
+fn in_file(path: &Path, e: PcapError) -> PcapError {
+    PcapError::InFile {
         path: path.to_path_buf(),
         source: Box::new(e),
-    };
-    let mut reader = PcapReader::new(&bytes).map_err(in_file)?;
-    let mut out = Vec::new();
-    for d in reader.by_ref() {
-        out.push(d.map_err(in_file)?.to_owned());
     }
-    Ok((out, *reader.stats()))
 }

@@ -162,6 +162,7 @@ mod tests {
             return_mode: ReturnMode::Strongest,
             first_azimuth_cdeg: az,
             last_azimuth_cdeg: az,
+            product_id: Model::Vlp16.product_id(),
         }
     }
 
