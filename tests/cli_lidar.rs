@@ -211,8 +211,9 @@ fn replay_over_loopback_delivers_every_packet_and_the_same_scans() {
     assert_eq!(a, b);
 }
 
-#[test]
-fn listen_prints_a_line_per_scan_of_a_replayed_capture() {
+/// `hydraview listen` (with `extra` arguments) on a free port while the
+/// HDL-32E capture is replayed to it: its scan lines and its stderr.
+fn listen_to_the_hdl32e_capture(extra: &[&str]) -> (Vec<String>, String) {
     // Find a free port, then hand it to `listen`.
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .and_then(|s| s.local_addr())
@@ -221,11 +222,18 @@ fn listen_prints_a_line_per_scan_of_a_replayed_capture() {
     let mut listen = Command::new(BIN)
         .args(["listen", "--bind", "127.0.0.1", "--port", &port.to_string()])
         .args(["--scans", "3", "--idle-timeout", "20"])
+        .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("run hydraview listen");
     let stdout = listen.stdout.take().expect("stdout");
+    let mut stderr = listen.stderr.take().expect("stderr");
+    let errors = std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut stderr, &mut text).ok();
+        text
+    });
     let mut reader = BufReader::new(stdout);
     let mut header = String::new();
     reader.read_line(&mut header).expect("header line");
@@ -245,7 +253,14 @@ fn listen_prints_a_line_per_scan_of_a_replayed_capture() {
     assert!(replay.success());
     let lines: Vec<String> = reader.lines().map_while(Result::ok).collect();
     let status = listen.wait().expect("listen exits");
-    assert!(status.success(), "listen exits after 3 scans");
+    let errors = errors.join().expect("stderr reader");
+    assert!(status.success(), "listen exits after 3 scans: {errors}");
+    (lines, errors)
+}
+
+#[test]
+fn listen_prints_a_line_per_scan_of_a_replayed_capture() {
+    let (lines, errors) = listen_to_the_hdl32e_capture(&[]);
     assert_eq!(lines.len(), 3, "{lines:?}");
     for l in &lines {
         let f: Vec<&str> = l.split_whitespace().collect();
@@ -256,4 +271,18 @@ fn listen_prints_a_line_per_scan_of_a_replayed_capture() {
         );
         assert_eq!(f[3], "0", "no loss on loopback: {l}");
     }
+    assert!(!errors.contains("product"), "{errors}");
+}
+
+/// A pinned model the packets contradict is decoded as pinned, and said
+/// once on stderr.
+#[test]
+fn listen_warns_once_when_the_packets_contradict_the_pinned_model() {
+    let (lines, errors) = listen_to_the_hdl32e_capture(&["--model", "VLP-32C"]);
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    let warnings: Vec<&str> = errors
+        .lines()
+        .filter(|l| l.contains("(HDL-32E) but --model is VLP-32C"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "{errors}");
 }

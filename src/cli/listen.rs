@@ -63,6 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut last_packet_ns = monotonic_ns();
     let mut previous_end: Option<u64> = None;
     let mut warned_malformed = false;
+    let mut warned_mismatch = false;
     loop {
         let batch = receiver.recv_batch()?;
         let now = monotonic_ns();
@@ -79,6 +80,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 if !warned_malformed {
                     tracing::warn!(from = %d.src, "dropping data packet: {e} (counted; warned once)");
                     warned_malformed = true;
+                }
+            }
+            if !warned_mismatch {
+                if let Some(m) = stream.last_product_mismatch() {
+                    tracing::warn!(
+                        from = %d.src,
+                        "packets report product 0x{:02X} ({}) but --model is {}: decoding as {} \
+                         (warned once)",
+                        m.product_id,
+                        m.reported,
+                        m.configured,
+                        m.configured
+                    );
+                    warned_mismatch = true;
                 }
             }
         }

@@ -165,14 +165,21 @@ pub(crate) fn iceoryx2_config() -> Result<&'static Config, TransportError> {
 pub struct CleanupReport {
     /// Dead nodes whose resources were removed.
     pub removed: u64,
-    /// Dead nodes that could not be removed (another user's, or being
-    /// removed by another process right now).
+    /// Dead nodes another process (a subscriber starting at the same time)
+    /// was removing or had just removed: the outcome wanted. Also counts
+    /// the nodes iceoryx2's own pass after node creation could not remove,
+    /// since it does not say why (a real failure is in `failed` already).
+    pub raced: u64,
+    /// Dead nodes that could not be removed (another user's, or an error
+    /// iceoryx2 did not explain); their resources stay until someone with
+    /// the rights removes them.
     pub failed: u64,
 }
 
 impl CleanupReport {
     fn add(&mut self, other: CleanupReport) {
         self.removed += other.removed;
+        self.raced += other.raced;
         self.failed += other.failed;
     }
 }
@@ -224,7 +231,7 @@ pub fn cleanup_stale_resources() -> Result<CleanupReport, TransportError> {
                 | NodeCleanupFailure::ResourcesAlreadyCleanedUp),
             ) => {
                 tracing::debug!(node = %id, error = ?e, "dead iceoryx2 node removed by another process");
-                report.failed += 1;
+                report.raced += 1;
             }
             Err(e) => {
                 tracing::warn!(node = %id, error = ?e, "could not remove a dead iceoryx2 node");
@@ -258,9 +265,13 @@ pub(crate) fn open_node(
         .map_err(|e| node_err(Box::new(e)))?;
     // A node may have died between the list above and our creation.
     let late = node.try_cleanup_dead_nodes();
+    // iceoryx2's pass does not say why a node failed: after the pass above
+    // (which warned of each real failure), that is another process racing
+    // us to it, or one of those failures again.
     report.add(CleanupReport {
         removed: late.cleanups,
-        failed: late.failed_cleanups,
+        raced: late.failed_cleanups,
+        failed: 0,
     });
     if report.removed > 0 || report.failed > 0 {
         tracing::info!(
