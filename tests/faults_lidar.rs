@@ -188,28 +188,30 @@ fn device_time_stepping_back_restarts_the_scan_and_publishing_goes_on() {
     assert_all_cameras_synchronized(&o);
 }
 
+/// Device time stepping back by less than the reset threshold (2 s): the
+/// assembler confirms the step from a run of packets far behind its head
+/// and restarts there, so only that run (~10 ms) is lost as late, not
+/// every packet until device time catches up (up to 2 s: long enough to
+/// trip the watchdog).
 #[test]
-fn a_small_step_back_is_counted_late_until_device_time_catches_up() {
+fn a_step_back_below_the_reset_threshold_restarts_the_scan_at_once() {
     let _g = serial();
-    let mut packets = clean_packets();
-    let at = packets.len() / 2;
-    // 100 ms back: below the reset threshold, so the packets of those
-    // 100 ms look like stragglers of a sweep already closed.
-    apply(
-        &mut packets,
-        Fault::TimeBackwards { at, by_us: 100_000 },
-        &mut FaultRng::new(61),
-    );
-    let o = run_pcap("step-back", rig(), &packets);
-    let l = &o.summary.lidar;
-    assert_eq!(l.assembler_resets, 0, "{l:?}");
-    // 100 ms of packets at ~1.33 ms each, give or take the reorder window.
-    // Those within the reorder window of the head are merged (reordered),
-    // the rest are late.
-    assert!((60..=90).contains(&(l.late + l.reordered)), "{l:?}");
-    assert!(l.late > 0, "{l:?}");
-    assert_every_scan_accounted(&o.summary);
-    assert_all_cameras_synchronized(&o);
+    for by_us in [100_000u32, 1_900_000] {
+        let mut packets = clean_packets();
+        let at = packets.len() / 2;
+        apply(
+            &mut packets,
+            Fault::TimeBackwards { at, by_us },
+            &mut FaultRng::new(61),
+        );
+        let o = run_pcap(&format!("step-back-{by_us}"), rig(), &packets);
+        let l = &o.summary.lidar;
+        assert_eq!(l.assembler_resets, 1, "back {by_us} µs: {l:?}");
+        // The confirming run (8 packets), give or take the reorder window.
+        assert!(l.late + l.reordered <= 12, "back {by_us} µs: {l:?}");
+        assert_every_scan_accounted(&o.summary);
+        assert_all_cameras_synchronized(&o);
+    }
 }
 
 #[test]

@@ -12,6 +12,10 @@
 //!   it, so that count is taken back;
 //! * more than the reset threshold away in either direction: the device
 //!   clock jumped (reboot, clock step, long outage); a new stretch starts.
+//! * a run of packets all far behind the head and in order among
+//!   themselves: the device clock stepped back by less than the reset
+//!   threshold (a PPS re-lock, say); a new stretch starts there too, rather
+//!   than every packet until device time catches up being a straggler.
 
 use crate::packet::PacketInfo;
 
@@ -21,6 +25,15 @@ pub const HOUR_US: i64 = 3_600_000_000;
 /// How many recent packets are remembered to recognise duplicates that do
 /// not arrive right after their original.
 const RECENT: usize = 64;
+
+/// A packet this far behind the head is not reordering a sensor link
+/// produces (that is a packet or two)...
+const STEP_BACK_MIN_US: i64 = 30_000;
+
+/// ...and this many of them in a row, each newer than the one before, mean
+/// the device clock stepped back: ~10 ms of packets of a VLP-16, the same
+/// confirmation the clock mapper asks for.
+const STEP_BACK_CONFIRM: u32 = 8;
 
 /// Signed distance `later − earlier` between two device timestamps, in µs,
 /// across the hourly rollover: the shortest way round, `(−½ h, ½ h]`.
@@ -60,7 +73,8 @@ pub enum Arrival {
         /// first packet of the stretch) and the count must be taken back.
         filled_gap: bool,
     },
-    /// Device time jumped by more than the reset threshold.
+    /// Device time jumped by more than the reset threshold, or stepped
+    /// back by less (a confirmed run of packets far behind the head).
     Reset {
         /// The jump, µs.
         dt_us: i64,
@@ -76,6 +90,10 @@ pub struct Continuity {
     recent_len: usize,
     recent_next: usize,
     reset_threshold_us: i64,
+    /// Consecutive packets far behind the head, in order (see
+    /// [`STEP_BACK_CONFIRM`]), and the newest of them.
+    behind: u32,
+    behind_last_us: u32,
 }
 
 impl Continuity {
@@ -89,6 +107,8 @@ impl Continuity {
             recent_len: 0,
             recent_next: 0,
             reset_threshold_us: i64::from(reset_threshold_us),
+            behind: 0,
+            behind_last_us: 0,
         }
     }
 
@@ -97,6 +117,7 @@ impl Continuity {
         self.head_us = None;
         self.recent_len = 0;
         self.recent_next = 0;
+        self.behind = 0;
     }
 
     /// The newest device timestamp seen.
@@ -122,6 +143,19 @@ impl Continuity {
             return Arrival::Reset { dt_us };
         }
         self.remember(key);
+        if dt_us <= -STEP_BACK_MIN_US {
+            let continues =
+                self.behind > 0 && device_time_diff_us(info.toh_us, self.behind_last_us) > 0;
+            self.behind = if continues { self.behind + 1 } else { 1 };
+            self.behind_last_us = info.toh_us;
+            if self.behind >= STEP_BACK_CONFIRM {
+                self.start_stretch(info.toh_us);
+                self.remember(key);
+                return Arrival::Reset { dt_us };
+            }
+        } else if dt_us >= 0 {
+            self.behind = 0;
+        }
         if dt_us >= 0 {
             self.head_us = Some(info.toh_us);
             let interval_ns = packet_interval_ns(info).max(1) as i128;
@@ -141,6 +175,7 @@ impl Continuity {
         self.stretch_start_us = toh_us;
         self.recent_len = 0;
         self.recent_next = 0;
+        self.behind = 0;
     }
 
     fn remember(&mut self, key: (u32, u16)) {
@@ -230,5 +265,76 @@ mod tests {
             c.classify(&info(5_000 + 10_000_000, 0)),
             Arrival::Reset { .. }
         ));
+    }
+
+    /// Packets `k` of a VLP-16 stream: device time 1327 µs apart.
+    fn nth(base: u32, k: u32) -> PacketInfo {
+        info(base + k * 1327, (k % 75 * 480) as u16)
+    }
+
+    #[test]
+    fn a_step_back_below_the_threshold_is_confirmed_by_a_run_and_restarts() {
+        for back_us in [100_000u32, 1_900_000] {
+            let mut c = Continuity::new(2_000_000);
+            let base = 5_000_000;
+            for k in 0..100 {
+                c.classify(&nth(base, k));
+            }
+            let restart = base + 99 * 1327 - back_us;
+            for k in 0..STEP_BACK_CONFIRM - 1 {
+                assert!(
+                    matches!(c.classify(&nth(restart, k)), Arrival::Reordered { .. }),
+                    "back {back_us}: packet {k} of the step is a straggler until confirmed"
+                );
+            }
+            assert!(
+                matches!(
+                    c.classify(&nth(restart, STEP_BACK_CONFIRM - 1)),
+                    Arrival::Reset { dt_us } if dt_us < 0
+                ),
+                "back {back_us}"
+            );
+            assert_eq!(
+                c.classify(&nth(restart, STEP_BACK_CONFIRM)),
+                Arrival::InOrder {
+                    dt_us: 1327,
+                    lost: 0
+                },
+                "back {back_us}: the new stretch goes on"
+            );
+        }
+    }
+
+    #[test]
+    fn old_packets_not_in_a_confirmed_run_stay_stragglers() {
+        let mut c = Continuity::new(2_000_000);
+        let base = 5_000_000;
+        for k in 0..100 {
+            c.classify(&nth(base, k));
+        }
+        // A burst of old packets (a link that held them), fewer than the
+        // confirmation, then the stream goes on: no reset.
+        for k in 40..40 + STEP_BACK_CONFIRM - 1 {
+            assert!(matches!(
+                c.classify(&info(base + k * 1327, 1)),
+                Arrival::Reordered { .. }
+            ));
+        }
+        assert!(matches!(
+            c.classify(&nth(base, 100)),
+            Arrival::InOrder { .. }
+        ));
+        assert!(matches!(
+            c.classify(&info(base + 50 * 1327, 1)),
+            Arrival::Reordered { .. }
+        ));
+        // Far-behind packets out of order among themselves are no step.
+        for k in (10..30).rev() {
+            assert!(matches!(
+                c.classify(&info(base + k * 1327, 2)),
+                Arrival::Reordered { .. }
+            ));
+        }
+        assert_eq!(c.head_us(), Some(base + 100 * 1327));
     }
 }
