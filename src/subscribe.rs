@@ -368,6 +368,16 @@ impl ViewSubscriber {
             })?;
         Ok(Some(ViewFrame { sample }))
     }
+
+    /// Whether SIGINT or SIGTERM arrived.
+    pub fn termination_requested(&self) -> bool {
+        self.raw.termination_requested()
+    }
+
+    /// The service name (`<prefix>/view/<camera>`).
+    pub fn service_name(&self) -> &str {
+        self.raw.service_name()
+    }
 }
 
 impl ViewFrame {
@@ -387,6 +397,13 @@ impl ViewFrame {
         self.sample
             .received_ns()
             .saturating_sub(self.header().swept_ns)
+    }
+
+    /// Receipt minus send: the transport's share of the latency, ns.
+    pub fn transport_latency_ns(&self) -> u64 {
+        self.sample
+            .received_ns()
+            .saturating_sub(self.header().publish_ns)
     }
 }
 

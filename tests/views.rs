@@ -147,6 +147,15 @@ fn views_reach_another_process_consistent_and_early() {
             .collect::<Vec<_>>()
     });
 
+    // `hydraview view --camera 0`: the operator's look at one camera's views.
+    let viewer = Command::new(env!("CARGO_BIN_EXE_hydraview"))
+        .args(["view", "--prefix", &prefix, "--camera", "0", "--count", "5"])
+        .args(["--wait", "20"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("starting hydraview view --camera 0");
+
     let config = fixture_config(&dir, &rig, prefix);
     assert!(config.stream_views, "views are on by default");
     let (tx, rx) = crossbeam_channel::unbounded();
@@ -164,6 +173,24 @@ fn views_reach_another_process_consistent_and_early() {
     let lines = reader.join().unwrap();
     assert!(status.success(), "view subscriber failed: {lines:?}");
     let views: Vec<View> = lines.iter().filter_map(|l| parse(l)).collect();
+    let out = viewer
+        .wait_with_output()
+        .expect("hydraview view --camera 0");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "hydraview view --camera 0: {text}");
+    let camera_lines: Vec<&str> = text.lines().collect();
+    assert_eq!(camera_lines.len(), 5, "{text}");
+    let mut scans = Vec::new();
+    for l in &camera_lines {
+        assert!(l.contains(" cam=0 ") && l.contains(" latency_ms="), "{l}");
+        let scan: u64 = l
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("scan="))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no scan= in {l}"));
+        scans.push(scan);
+    }
+    assert!(scans.windows(2).all(|w| w[0] < w[1]), "{scans:?}");
     assert!(
         summary.counters.views_published > 0,
         "{:?}",

@@ -7,6 +7,11 @@
 //! with `--checksum` ends in ` sums=<cam>:<layer>=<hex>,…` using
 //! [`hydraview::subscribe::layer_checksum`], which the tests and the
 //! Python example compute the same way.
+//!
+//! With `--camera N` it prints camera N's streaming views instead, each
+//! sent as soon as the sweep has left the camera's sector:
+//! `seq=40 scan=41 cam=0 F:+1.20 latency_ms=0.812 transport_ms=0.042 depth_px=1234`
+//! (latency from the sector swept to receipt).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -16,7 +21,9 @@ use std::time::Duration;
 use anyhow::Context;
 use hydraview::fusion::{CameraLayers, LayerKind};
 use hydraview::overlay::{self, DotStyle, RgbImage};
-use hydraview::subscribe::{layer_checksum, FusedFrame, FusedSubscriber};
+use hydraview::subscribe::{
+    layer_checksum, FusedFrame, FusedSubscriber, ViewFrame, ViewSubscriber,
+};
 use hydraview::sync::SyncStatus;
 use hydraview::transport::DEFAULT_PREFIX;
 
@@ -45,6 +52,10 @@ pub struct Args {
     /// Append per-layer checksums to every line.
     #[arg(long)]
     pub checksum: bool,
+    /// Print camera N's streaming views (`<prefix>/view/<N>`, sent as soon
+    /// as the sweep has left its sector) instead of the fused frames.
+    #[arg(long, conflicts_with_all = ["snapshot", "checksum"])]
+    pub camera: Option<usize>,
 }
 
 /// Runs the viewer.
@@ -56,6 +67,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let frame_timeout = secs(args.timeout, "timeout")?;
     if args.snapshot_every == 0 {
         anyhow::bail!("--snapshot-every must be at least 1");
+    }
+    if let Some(camera) = args.camera {
+        return run_views(&args, camera, open_timeout, frame_timeout);
     }
     if let Some(dir) = &args.snapshot {
         std::fs::create_dir_all(dir)
@@ -107,6 +121,67 @@ fn status_letter(s: Option<SyncStatus>) -> char {
 }
 
 /// The one-line summary of a frame.
+/// `--camera N`: one line per view of camera N.
+fn run_views(
+    args: &Args,
+    camera: usize,
+    open_timeout: Duration,
+    view_timeout: Duration,
+) -> anyhow::Result<()> {
+    let sub = ViewSubscriber::builder()
+        .prefix(&args.prefix)
+        .node_name(&format!("hydraview-view-camera{camera}"))
+        .open_timeout(open_timeout)
+        .create_view(camera)
+        .with_context(|| format!("subscribing to {}/view/{camera}", args.prefix))?;
+    let stdout = std::io::stdout();
+    let mut received = 0u64;
+    while args.count == 0 || received < args.count {
+        let Some(view) = sub.wait(view_timeout)? else {
+            if sub.termination_requested() {
+                break;
+            }
+            anyhow::bail!(
+                "no view on {} for {:.1} s ({received} received)",
+                sub.service_name(),
+                args.timeout
+            );
+        };
+        let line = describe_view(&view)?;
+        let mut out = stdout.lock();
+        writeln!(out, "{line}")?;
+        out.flush()?;
+        received += 1;
+    }
+    Ok(())
+}
+
+fn describe_view(view: &ViewFrame) -> anyhow::Result<String> {
+    let h = view.header();
+    let s = h.camera.sync_status();
+    let mut line = format!(
+        "seq={} scan={} cam={} {}",
+        h.sequence,
+        h.scan_seq,
+        h.camera_index,
+        status_letter(s)
+    );
+    if s != Some(SyncStatus::Missing) {
+        write!(line, ":{:+.2}", h.camera.gap_ns as f64 / 1e6)?;
+    }
+    let depth_px = view
+        .layers()?
+        .depth
+        .map_or(0, |d| d.iter().filter(|z| **z > 0.0).count());
+    write!(
+        line,
+        " latency_ms={:.3} transport_ms={:.3} depth_px={depth_px}",
+        view.latency_ns() as f64 / 1e6,
+        view.transport_latency_ns() as f64 / 1e6,
+    )?;
+    Ok(line)
+}
+
 fn describe(frame: &FusedFrame, checksum: bool) -> anyhow::Result<String> {
     let h = frame.header();
     let mut line = format!(

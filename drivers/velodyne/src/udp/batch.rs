@@ -21,7 +21,8 @@ pub struct Received<'a> {
     pub payload: &'a [u8],
     /// Who sent it.
     pub src: SocketAddr,
-    /// Arrival time on CLOCK_MONOTONIC, ns.
+    /// Arrival time on CLOCK_MONOTONIC, ns; never earlier than the
+    /// previous datagram's of the same receiver.
     pub arrival_ns: MonoNs,
     /// Whether `arrival_ns` is the kernel's receive timestamp (true) or a
     /// clock read after `recvmmsg` returned (false: later, by up to the

@@ -65,6 +65,9 @@ pub struct Receiver {
     headers: Vec<libc::mmsghdr>,
     meta: Vec<Meta>,
     offset: RealtimeOffset,
+    /// The latest arrival time handed out: arrivals never go back, even
+    /// when a re-measured realtime offset comes out a few ns lower.
+    last_arrival_ns: MonoNs,
     stats: ReceiverStats,
 }
 
@@ -125,6 +128,7 @@ impl Receiver {
             headers: vec![unsafe { MaybeUninit::zeroed().assume_init() }; n],
             meta: Vec::with_capacity(n),
             offset: RealtimeOffset::sample(),
+            last_arrival_ns: 0,
             stats: ReceiverStats::default(),
         }
     }
@@ -295,6 +299,11 @@ impl Receiver {
                 (fallback_ns, false)
             }
         };
+        // The offset is re-measured every second with a few tens of ns of
+        // uncertainty, and a fallback stamp is taken after the kernel's:
+        // either could put a datagram before the one received ahead of it.
+        let arrival_ns = arrival_ns.max(self.last_arrival_ns);
+        self.last_arrival_ns = arrival_ns;
         self.stats.received += 1;
         self.meta.push(Meta {
             slot: i,
