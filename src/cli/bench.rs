@@ -130,16 +130,10 @@ struct Figures {
     decodes_shared: u64,
     /// Views whose image was copied from the fused frame's decode.
     view_decodes_shared: u64,
-    /// |chosen frame − target| of the measured views, p50/p99 ms, and how
-    /// many of them were `late`.
-    view_gap_p50_ms: f64,
-    view_gap_p99_ms: f64,
-    views_late: usize,
-    /// The same of the fused frames' cameras.
-    fused_gap_p50_ms: f64,
-    fused_gap_p99_ms: f64,
-    fused_late: usize,
-    fused_cameras: usize,
+    /// Sync gaps of the measured views.
+    view_gaps: Gaps,
+    /// Sync gaps of the fused frames' cameras.
+    fused_gaps: Gaps,
 }
 
 /// Runs the bench.
@@ -401,31 +395,30 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
             Some(ms) => format!("views wait at most {ms} ms after the sweep"),
         }
     );
-    let measured_views: Vec<&String> = view_lines
+    // (line, latency ms) of the views swept inside the measured window.
+    let measured_views: Vec<(&String, f64)> = view_lines
         .iter()
-        .filter(|l| parse_view_sub_line(l).is_some_and(|(swept, _)| swept >= c0.wall_ns))
+        .filter_map(|l| {
+            let (swept, ms) = parse_view_sub_line(l)?;
+            (swept >= c0.wall_ns).then_some((l, ms))
+        })
         .collect();
     let mut view_gap_ms: Vec<f64> = measured_views
         .iter()
-        .filter(|l| !l.contains(" status=missing "))
-        .filter_map(|l| view_field(l, "gap_ns="))
+        .filter(|(l, _)| !l.contains(" status=missing "))
+        .filter_map(|(l, _)| view_field(l, "gap_ns="))
         .map(|g: i64| g.unsigned_abs() as f64 / 1e6)
         .collect();
     let views_late = measured_views
         .iter()
-        .filter(|l| l.contains(" status=late "))
+        .filter(|(l, _)| l.contains(" status=late "))
         .count();
     let fused_cameras = fused_gap_ms.len();
     let mut publish_sorted = publish_ms.clone();
-    let mut view_ms: Vec<f64> = view_lines
-        .iter()
-        .filter_map(|l| parse_view_sub_line(l))
-        .filter(|(swept, _)| *swept >= c0.wall_ns)
-        .map(|(_, ms)| ms)
-        .collect();
+    let mut view_ms: Vec<f64> = measured_views.iter().map(|(_, ms)| *ms).collect();
     let mut view_transport_ms: Vec<f64> = measured_views
         .iter()
-        .filter_map(|l| parse_view_transport_ms(l))
+        .filter_map(|(l, _)| parse_view_transport_ms(l))
         .collect();
     Ok(Figures {
         label,
@@ -461,13 +454,8 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         jobs_dropped: summary.counters.jobs_dropped,
         decodes_shared: summary.counters.decodes_shared,
         view_decodes_shared: summary.counters.view_decodes_shared,
-        view_gap_p50_ms: percentile(&mut view_gap_ms, 50.0),
-        view_gap_p99_ms: percentile(&mut view_gap_ms, 99.0),
-        views_late,
-        fused_gap_p50_ms: percentile(&mut fused_gap_ms, 50.0),
-        fused_gap_p99_ms: percentile(&mut fused_gap_ms, 99.0),
-        fused_late,
-        fused_cameras,
+        view_gaps: Gaps::of(&mut view_gap_ms, views_late, view_ms.len()),
+        fused_gaps: Gaps::of(&mut fused_gap_ms, fused_late, fused_cameras),
     })
 }
 
@@ -630,18 +618,12 @@ fn table(f: &Figures) -> String {
     );
     s += &row(
         "sync gap |chosen frame − target| of the views, p50 / p99 (late)",
-        format!(
-            "{:.2} / {:.2} ms ({} of {} late)",
-            f.view_gap_p50_ms, f.view_gap_p99_ms, f.views_late, f.views_measured
-        ),
+        f.view_gaps.cell(),
         "",
     );
     s += &row(
         "sync gap of the fused frames' cameras, p50 / p99 (late)",
-        format!(
-            "{:.2} / {:.2} ms ({} of {} late)",
-            f.fused_gap_p50_ms, f.fused_gap_p99_ms, f.fused_late, f.fused_cameras
-        ),
+        f.fused_gaps.cell(),
         "",
     );
     s += &row(
@@ -702,23 +684,48 @@ fn table(f: &Figures) -> String {
     );
     s += &row(
         "fused-frame images decoded once, for their view (of six per frame)",
-        format!(
-            "{} ({:.2} per frame)",
-            f.decodes_shared,
-            f.decodes_shared as f64 / f.published.max(1) as f64
-        ),
+        per_frame(f.decodes_shared, f.published),
         "",
     );
     s += &row(
         "views whose image was copied from the fused frame's decode (sector after the cut)",
-        format!(
-            "{} ({:.2} per frame)",
-            f.view_decodes_shared,
-            f.view_decodes_shared as f64 / f.published.max(1) as f64
-        ),
+        per_frame(f.view_decodes_shared, f.published),
         "",
     );
     s
+}
+
+/// |chosen frame − target| over some decisions: p50/p99 ms, and how many
+/// of them were `late`.
+#[derive(Debug)]
+struct Gaps {
+    p50_ms: f64,
+    p99_ms: f64,
+    late: usize,
+    of: usize,
+}
+
+impl Gaps {
+    fn of(gaps_ms: &mut [f64], late: usize, of: usize) -> Gaps {
+        Gaps {
+            p50_ms: percentile(gaps_ms, 50.0),
+            p99_ms: percentile(gaps_ms, 99.0),
+            late,
+            of,
+        }
+    }
+
+    fn cell(&self) -> String {
+        format!(
+            "{:.2} / {:.2} ms ({} of {} late)",
+            self.p50_ms, self.p99_ms, self.late, self.of
+        )
+    }
+}
+
+/// `n` and its rate per published frame.
+fn per_frame(n: u64, published: u64) -> String {
+    format!("{n} ({:.2} per frame)", n as f64 / published.max(1) as f64)
 }
 
 #[cfg(test)]

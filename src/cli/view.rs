@@ -81,31 +81,49 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .open_timeout(open_timeout)
         .create()
         .with_context(|| format!("subscribing to {}/fused", args.prefix))?;
+    print_each(
+        args.count,
+        args.timeout,
+        ("frame", sub.service_name()),
+        || Ok(sub.wait(frame_timeout)?),
+        || sub.termination_requested(),
+        |frame| describe(frame, args.checksum),
+        |frame, received| match &args.snapshot {
+            Some(dir) if received % args.snapshot_every == 0 => snapshot(frame, dir),
+            _ => Ok(()),
+        },
+    )
+}
+
+/// Prints one line per item received until `count` (0: no end) or a
+/// termination request; `after` runs once the line is out. No item for
+/// `timeout_s` is an error naming `what` and the service.
+fn print_each<T>(
+    count: u64,
+    timeout_s: f64,
+    (what, service): (&str, &str),
+    mut wait: impl FnMut() -> anyhow::Result<Option<T>>,
+    terminated: impl Fn() -> bool,
+    mut line_of: impl FnMut(&T) -> anyhow::Result<String>,
+    mut after: impl FnMut(&T, u64) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let stdout = std::io::stdout();
     let mut received = 0u64;
-    while args.count == 0 || received < args.count {
-        let Some(frame) = sub.wait(frame_timeout)? else {
-            if sub.termination_requested() {
+    while count == 0 || received < count {
+        let Some(item) = wait()? else {
+            if terminated() {
                 break;
             }
-            anyhow::bail!(
-                "no frame on {} for {:.1} s ({received} received)",
-                sub.service_name(),
-                args.timeout
-            );
+            anyhow::bail!("no {what} on {service} for {timeout_s:.1} s ({received} received)");
         };
-        let line = describe(&frame, args.checksum)?;
+        let line = line_of(&item)?;
         {
             let mut out = stdout.lock();
             writeln!(out, "{line}")?;
-            // One line per frame must reach a pipe at once, not at exit.
+            // One line per item must reach a pipe at once, not at exit.
             out.flush()?;
         }
-        if let Some(dir) = &args.snapshot {
-            if received % args.snapshot_every == 0 {
-                snapshot(&frame, dir)?;
-            }
-        }
+        after(&item, received)?;
         received += 1;
     }
     Ok(())
@@ -134,26 +152,15 @@ fn run_views(
         .open_timeout(open_timeout)
         .create_view(camera)
         .with_context(|| format!("subscribing to {}/view/{camera}", args.prefix))?;
-    let stdout = std::io::stdout();
-    let mut received = 0u64;
-    while args.count == 0 || received < args.count {
-        let Some(view) = sub.wait(view_timeout)? else {
-            if sub.termination_requested() {
-                break;
-            }
-            anyhow::bail!(
-                "no view on {} for {:.1} s ({received} received)",
-                sub.service_name(),
-                args.timeout
-            );
-        };
-        let line = describe_view(&view)?;
-        let mut out = stdout.lock();
-        writeln!(out, "{line}")?;
-        out.flush()?;
-        received += 1;
-    }
-    Ok(())
+    print_each(
+        args.count,
+        args.timeout,
+        ("view", sub.service_name()),
+        || Ok(sub.wait(view_timeout)?),
+        || sub.termination_requested(),
+        describe_view,
+        |_, _| Ok(()),
+    )
 }
 
 fn describe_view(view: &ViewFrame) -> anyhow::Result<String> {
