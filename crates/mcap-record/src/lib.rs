@@ -1,0 +1,1 @@
+//! MCAP recorder (work in progress).
