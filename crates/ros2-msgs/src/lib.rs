@@ -10,11 +10,30 @@
 //! clouds whose points are written straight from plain structs into the
 //! message buffer ([`point_cloud`]) — no intermediate `data: Vec<u8>`, no
 //! serde data model round trip, one allocation sized up front. Encoding a
-//! 30 000-point velodyne cloud takes MEASURED_VELODYNE (release build, this
-//! project's 2-core machine, `cargo run --release -p ros2-msgs --example
-//! encode_timing`); the colored layout MEASURED_COLORED. Every message's
-//! bytes are checked against the Python `rosbags` serializer (fixtures in
-//! `tests/fixtures`, made by `make_fixtures.py`).
+//! 30 000-point velodyne cloud (720 kB of CDR) takes a median 44 µs (p95
+//! 62 µs), the colored layout 53 µs (p95 70 µs), fresh buffer included
+//! (release build on this project's 2-core machine, `cargo run --release
+//! -p ros2-msgs --example encode_timing`): about memory bandwidth, so no
+//! point in anything cleverer. Every message's bytes are checked against
+//! the Python `rosbags` serializer (`tests/fixtures/*.cdr`, made by
+//! `tests/fixtures/make_fixtures.py`), and rosbags parses each schema text
+//! and decodes our CDR with it (`tests/rosbags_live.rs`, with
+//! `HYDRAVIEW_PYTHON`).
+//!
+//! ```
+//! use ros2_msgs::point_cloud::{encode_velodyne_cloud, VelodynePoint};
+//! use ros2_msgs::sensor_msgs::PointCloud2;
+//! use ros2_msgs::std_msgs::Header;
+//! use ros2_msgs::RosMessage;
+//!
+//! let points = [VelodynePoint { x: 1.0, y: 2.0, z: 0.5, intensity: 7.0, ring: 3, time: 0.0 }];
+//! let mut cdr = Vec::new();
+//! encode_velodyne_cloud(&Header::new(1_700_000_000_000_000_000, "velodyne"), &points, &mut cdr);
+//! assert_eq!(&cdr[..4], &[0, 1, 0, 0]);
+//! assert_eq!(PointCloud2::TYPE_NAME, "sensor_msgs/msg/PointCloud2");
+//! assert_eq!(PointCloud2::DDS_TYPE_NAME, "sensor_msgs::msg::dds_::PointCloud2_");
+//! assert!(PointCloud2::schema().contains("MSG: std_msgs/Header"));
+//! ```
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 

@@ -14,7 +14,9 @@
 //! true.
 
 use crate::cdr::CdrWriter;
-use crate::sensor_msgs::{write_cloud_prefix, PointField};
+use std::borrow::Cow;
+
+use crate::sensor_msgs::{PointCloud2, PointField};
 use crate::std_msgs::Header;
 
 /// Bytes per point in both layouts.
@@ -102,17 +104,19 @@ fn encode_cloud(
     let data_len = n * step;
     buf.reserve(256 + header.frame_id.len() + data_len);
     let width = u32::try_from(n).unwrap_or(u32::MAX);
-    let mut w = CdrWriter::new(buf);
-    write_cloud_prefix(
-        &mut w,
-        header,
-        1,
+    let prefix = PointCloud2 {
+        header: header.clone(),
+        height: 1,
         width,
-        fields,
-        false,
-        POINT_STEP,
-        width.saturating_mul(POINT_STEP),
-    );
+        fields: Cow::Borrowed(fields),
+        is_bigendian: false,
+        point_step: POINT_STEP,
+        row_step: width.saturating_mul(POINT_STEP),
+        data: &[],
+        is_dense: true,
+    };
+    let mut w = CdrWriter::new(buf);
+    prefix.write_before_data(&mut w);
     w.seq_len(data_len);
     fill(w.raw_zeroed(data_len));
     w.bool(true);

@@ -93,41 +93,26 @@ ros_message!(
     schema::POINT_CLOUD2
 );
 
-/// Writes the PointCloud2 fields before `data` (header to `row_step`).
-pub(crate) fn write_cloud_prefix(
-    w: &mut CdrWriter<'_>,
-    header: &Header,
-    height: u32,
-    width: u32,
-    fields: &[PointField],
-    is_bigendian: bool,
-    point_step: u32,
-    row_step: u32,
-) {
-    header.write_cdr(w);
-    w.u32(height);
-    w.u32(width);
-    w.seq_len(fields.len());
-    for f in fields {
-        f.write_cdr(w);
+impl PointCloud2<'_> {
+    /// Writes the fields before `data` (header to `row_step`); `data` and
+    /// `is_dense` follow.
+    pub(crate) fn write_before_data(&self, w: &mut CdrWriter<'_>) {
+        self.header.write_cdr(w);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.seq_len(self.fields.len());
+        for f in self.fields.iter() {
+            f.write_cdr(w);
+        }
+        w.bool(self.is_bigendian);
+        w.u32(self.point_step);
+        w.u32(self.row_step);
     }
-    w.bool(is_bigendian);
-    w.u32(point_step);
-    w.u32(row_step);
 }
 
 impl CdrEncode for PointCloud2<'_> {
     fn write_cdr(&self, w: &mut CdrWriter<'_>) {
-        write_cloud_prefix(
-            w,
-            &self.header,
-            self.height,
-            self.width,
-            &self.fields,
-            self.is_bigendian,
-            self.point_step,
-            self.row_step,
-        );
+        self.write_before_data(w);
         w.bytes(self.data);
         w.bool(self.is_dense);
     }

@@ -1,4 +1,5 @@
 //! The fixed example values of `fixtures/make_fixtures.py`, encoded with
+#![allow(dead_code)] // each test crate uses a different part
 //! ros2-msgs.
 
 use std::borrow::Cow;
