@@ -68,6 +68,38 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.finish();
+
+    // Device time stepping back at every seam, as in a looped or
+    // concatenated recording: the cost per packet must not grow with the
+    // number of copies (it did, quadratically, before the history kept one
+    // stretch after another).
+    let one = packets(150);
+    let mut g = c.benchmark_group("scan_assembler_concatenated");
+    for copies in [1usize, 10] {
+        g.throughput(Throughput::Elements((one.len() * copies) as u64));
+        g.bench_function(format!("push_{copies}_copies_of_150_packets"), |b| {
+            b.iter(|| {
+                let mut a = ScanAssembler::new(ScanConfig::default()).expect("config");
+                a.register_sector(-30.0, 30.0).expect("sector");
+                let mut buf = Vec::new();
+                let mut n = 0usize;
+                for _ in 0..copies {
+                    for (info, pts) in &one {
+                        a.push(info, pts);
+                        while let Some(e) = a.poll_sector_swept() {
+                            n += a.swept_points_into(&e, &mut buf).unwrap_or(0);
+                        }
+                        while let Some(s) = a.poll_scan() {
+                            n += s.points.len();
+                            a.recycle(s);
+                        }
+                    }
+                }
+                n
+            })
+        });
+    }
+    g.finish();
 }
 
 criterion_group!(benches, bench);

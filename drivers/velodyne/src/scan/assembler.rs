@@ -137,6 +137,12 @@ impl ScanAssembler {
         &self.stats
     }
 
+    /// Points held in the rolling history for sector queries: bounded by
+    /// `history_deg` of sweep, whatever device time does.
+    pub fn history_len(&self) -> usize {
+        self.history.len()
+    }
+
     /// Rotation rate in use (configured or measured), rpm.
     pub fn rpm(&self) -> f64 {
         self.rate_deg_per_us * 60e6 / 360.0
@@ -190,8 +196,11 @@ impl ScanAssembler {
                 }
                 return arrival;
             }
-            (Arrival::Reset { .. }, _) => {
+            (Arrival::Reset { dt_us }, _) => {
                 self.stats.resets += 1;
+                if dt_us < 0 {
+                    self.stats.steps_back += 1;
+                }
                 self.end_stretch();
                 None
             }
@@ -213,6 +222,7 @@ impl ScanAssembler {
 
         let (first_u, last_u) = self.unwrap_points(points, predicted);
         if predicted.is_none() {
+            self.history.start_stretch();
             if let Some(u) = first_u {
                 self.stretch_start_u = u;
             }

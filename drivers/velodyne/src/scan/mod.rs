@@ -171,8 +171,12 @@ pub struct AssemblerStats {
     pub late: u64,
     /// Points dropped as late.
     pub late_points: u64,
-    /// Jumps of device time beyond the reset threshold.
+    /// New stretches of device time: jumps beyond the reset threshold, and
+    /// confirmed steps back below it.
     pub resets: u64,
+    /// Of those, the ones where device time went back (a sensor reboot, a
+    /// looped or concatenated recording).
+    pub steps_back: u64,
     /// Points dropped for a non-finite azimuth.
     pub invalid_points: u64,
     /// Scans emitted.
