@@ -18,10 +18,12 @@ pub enum RecordError {
         source: Arc<std::io::Error>,
     },
     /// Writing to a recording file failed (disk full, I/O error).
-    #[error("writing recording file {path} failed: {source}")]
+    #[error("writing recording file {path} failed: {reason}")]
     Write {
         /// The file.
         path: PathBuf,
+        /// The error and its causes, e.g. `I/O error ...: No space left on device (os error 28)`.
+        reason: String,
         /// The MCAP writer's error (wrapping the OS error).
         #[source]
         source: Arc<mcap::McapError>,
@@ -32,4 +34,22 @@ pub enum RecordError {
     /// The writer thread panicked.
     #[error("the recorder thread panicked")]
     WriterPanicked,
+}
+
+impl RecordError {
+    /// A write error on `path`, its reason spelled out down to the OS error.
+    pub(crate) fn write(path: &std::path::Path, error: mcap::McapError) -> Self {
+        let mut reason = error.to_string();
+        let mut cause = std::error::Error::source(&error);
+        while let Some(c) = cause {
+            reason.push_str(": ");
+            reason.push_str(&c.to_string());
+            cause = c.source();
+        }
+        RecordError::Write {
+            path: path.to_owned(),
+            reason,
+            source: Arc::new(error),
+        }
+    }
 }

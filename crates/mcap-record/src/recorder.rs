@@ -418,10 +418,7 @@ impl WriterState {
     }
 
     fn write_error(path: &Path, e: mcap::McapError) -> RecordError {
-        RecordError::Write {
-            path: path.to_owned(),
-            source: Arc::new(e),
-        }
+        RecordError::write(path, e)
     }
 
     /// Opens a file and writes the header, schemas, channels and metadata.
@@ -632,5 +629,71 @@ impl WriterState {
                 self.fail(error);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wait_for(mut done: impl FnMut() -> bool) {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !done() {
+            assert!(Instant::now() < deadline, "timed out");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// A full disk at rotation: the second file's sink is /dev/full, whose
+    /// writes fail with ENOSPC. The recording stops with a typed error;
+    /// try_log keeps returning (false) and counts drops.
+    #[test]
+    fn disk_full_stops_the_recording_with_a_typed_error() {
+        let dir = std::env::temp_dir().join(format!("mcap-record-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("dir");
+        let mut opened = 0;
+        let opener: Opener = Box::new(move |path: &Path| {
+            opened += 1;
+            if opened == 1 {
+                create_new_file(path)
+            } else {
+                let full = OpenOptions::new().write(true).open("/dev/full")?;
+                Ok(Box::new(full) as Box<dyn Write + Send>)
+            }
+        });
+        let mut rec = Recorder::new(dir.join("full.mcap").to_string_lossy())
+            .rotate_size(10_000)
+            .chunk_size(2_000)
+            .compression(Compression::None)
+            .with_opener(opener);
+        let ch = rec.add_channel("/t", "std_msgs/msg/String", "string data\n");
+        let recording = rec.start().expect("first file opens");
+        for i in 0..20 {
+            recording.try_log(ch, i, i, vec![7u8; 1000]);
+        }
+        wait_for(|| recording.stats().last_error.is_some());
+        // After the failure every message is dropped, nothing panics.
+        for i in 0..100 {
+            assert!(!recording.try_log(ch, i, i, vec![1u8; 10]));
+        }
+        let stats = recording.stats();
+        assert_eq!(stats.files_opened, 2);
+        assert!(stats.messages_dropped >= 100, "{stats:?}");
+        match recording.finish() {
+            Err(e @ RecordError::Write { .. }) => {
+                let RecordError::Write { path, .. } = &e else {
+                    unreachable!()
+                };
+                assert_eq!(path, &dir.join("full_1.mcap"));
+                let text = e.to_string();
+                assert!(text.contains("No space left on device"), "{text}");
+            }
+            other => panic!("expected a Write error, got {other:?}"),
+        }
+        // The first file was finished before the rotation: complete.
+        let bytes = std::fs::read(dir.join("full.mcap")).expect("first file");
+        assert!(mcap::Summary::read(&bytes).expect("summary").is_some());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -20,8 +20,11 @@ def read_mcap(path, scan):
     with open(path, 'rb') as f:
         reader = NonSeekingReader(f, validate_crcs=True) if scan else make_reader(f)
         try:
-            out['profile'] = reader.get_header().profile
-            for schema, channel, message in reader.iter_messages():
+            if not scan:  # a non-seeking reader allows one query only
+                out['profile'] = reader.get_header().profile
+            # log_time_order=False: stream in file order (sorting would read
+            # everything first, and a truncated file would yield nothing).
+            for schema, channel, message in reader.iter_messages(log_time_order=not scan):
                 out['messages'][channel.topic] = out['messages'].get(channel.topic, 0) + 1
                 out['schemas'][channel.topic] = [schema.name, schema.encoding,
                                                  channel.message_encoding]

@@ -62,7 +62,7 @@ fn two_channels_read_back_by_rust_and_python() {
     let Some(python) = python("Python mcap/rosbags read of a two-channel recording") else {
         return;
     };
-    let out = python_read(&python, "full", &[file.clone()]);
+    let out = python_read(&python, "full", std::slice::from_ref(file));
     let f = &out[file.to_string_lossy().as_ref()];
     assert_eq!(f["error"], serde_json::Value::Null, "{f}");
     assert_eq!(f["profile"], "ros2");
