@@ -6,7 +6,52 @@
 //! writes chunks that reach the file whole, so a killed process leaves a
 //! file whose complete chunks a scanning reader still reads.
 //!
-//! COMPRESSION_DOC
+//! ## Compression: none by default
+//!
+//! MCAP compresses whole chunks, one algorithm per file, so camera and
+//! LiDAR messages share it. Measured with `cargo run --release -p
+//! mcap-record --example chunk_compression` (30 distinct messages each,
+//! 4 MiB chunks, this project's 2-core machine; size as a share of the raw
+//! messages, writer time per message):
+//!
+//! | data | none | lz4 | zstd |
+//! | --- | --- | --- | --- |
+//! | 211 kB JPEG (1280x720, q85) | 100 %, 0.8 ms | 99.8 %, 1.2 ms | 96.1 %, 4.5 ms |
+//! | 720 kB PointCloud2 (30k points) | 100 %, 1.9 ms | 84.7 %, 4.6 ms | 66.1 %, 14.9 ms |
+//!
+//! JPEG does not compress (4 % for 3.7 ms more per frame: six cameras at
+//! 30 fps would spend most of a core on it), and the cameras are most of
+//! the bytes of a HydraView recording, so the default is
+//! [`Compression::None`]. A LiDAR-only recording saves a third with
+//! [`Compression::Zstd`] at 10 Hz for about 15 % of a core.
+//!
+//! ## Crash safety
+//!
+//! The MCAP writer runs with seeking disabled, so each chunk is built in
+//! memory and written in one go when it closes (at `chunk_size`, or after
+//! `flush_interval`, 1 s by default); a SIGKILL leaves complete chunks plus
+//! at most one torn record, and readers that scan (Python's
+//! `NonSeekingReader`, rust `mcap::MessageStream`) read every complete
+//! chunk (tests/crash_truncation.rs kills a recording process to check).
+//! [`Recording::finish`] (or dropping the [`Recording`]) writes the summary
+//! and footer.
+//!
+//! ```no_run
+//! use std::collections::BTreeMap;
+//! use mcap_record::Recorder;
+//! use ros2_msgs::sensor_msgs::PointCloud2;
+//! use ros2_msgs::RosMessage;
+//!
+//! let mut rec = Recorder::new("/data/hv_%Y%m%d_%H%M%S.mcap").rotate_size(2 << 30);
+//! let points = rec.add_channel("/velodyne_points", PointCloud2::TYPE_NAME, &PointCloud2::schema());
+//! rec.add_metadata("hydraview", BTreeMap::from([("vehicle".into(), "hv1".into())]));
+//! let recording = rec.start()?;
+//! let cdr: Vec<u8> = Vec::new(); // a PointCloud2 encoded with ros2-msgs
+//! recording.try_log(points, 1_700_000_000_000_000_000, 1_700_000_000_000_000_000, cdr);
+//! let stats = recording.finish()?;
+//! println!("{} messages, {} dropped", stats.messages_written, stats.messages_dropped);
+//! # Ok::<(), mcap_record::RecordError>(())
+//! ```
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 

@@ -19,10 +19,10 @@ use crate::path_pattern;
 /// Chunk compression.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Compression {
-    /// Chunks stored as they are.
+    /// Chunks stored as they are (the default: see the crate doc).
+    #[default]
     None,
     /// zstd at its default level.
-    #[default]
     Zstd,
     /// LZ4.
     Lz4,
@@ -112,7 +112,7 @@ impl Recorder {
     /// %H %M %S` are replaced by the UTC time the file is opened (an
     /// existing file is never overwritten: `_1`, `_2`... go before the
     /// extension). Defaults: no rotation, queue of 1024 messages, 4 MiB
-    /// chunks, [`Compression::Zstd`], chunks closed at least every second.
+    /// chunks, [`Compression::None`], chunks closed at least every second.
     pub fn new(path_pattern: impl Into<String>) -> Self {
         Self {
             pattern: path_pattern.into(),
