@@ -6,6 +6,7 @@
 
 pub mod calib;
 pub mod config;
+pub mod export;
 pub mod faults;
 pub mod fusion;
 pub mod notify;

@@ -12,7 +12,10 @@
 //! - `sync_gaps.png`: the gaps per camera over scans (paper Figs. 13–14);
 //! - `latency.csv` + `latency.txt`: per-stage latencies of the daemon and
 //!   the subscriber's end-to-end latency;
-//! - `view.log`: the subscriber's one line per frame.
+//! - `view.log`: the subscriber's one line per frame;
+//! - `hydraview.mcap`: the fused output in the ROS 2 MCAP profile (clouds,
+//!   chosen JPEGs, camera_info, `/tf_static`, sync decisions), for
+//!   Foxglove, Lichtblick, `ros2 bag` or `rosbags` (`--no-mcap` skips it).
 
 use std::fmt::Write as _;
 use std::io::{BufRead, Write as _};
@@ -24,8 +27,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use hydraview::pipeline::{
-    self, CameraSource, LidarSource, PipelineConfig, PipelineEvent, PublishedFrame, ReplayRate,
-    Summary,
+    self, CameraSource, LidarSource, McapConfig, PipelineConfig, PipelineEvent, PublishedFrame,
+    ReplayRate, Summary,
 };
 use hydraview::rig::Rig;
 use hydraview::sync::SyncStatus;
@@ -50,6 +53,9 @@ pub struct Args {
     /// Subscriber writes snapshots of every N-th frame.
     #[arg(long, default_value_t = 1)]
     pub snapshot_every: u64,
+    /// Do not record `<out>/hydraview.mcap`.
+    #[arg(long)]
+    pub no_mcap: bool,
 }
 
 /// Finds the fixture: `--fixture`, else `fixtures/demo` under the working
@@ -115,6 +121,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.prefix = prefix.clone();
     config.lidar_delay_ns = lidar_delay_ns(&fixture);
     config.heartbeat = Duration::from_millis(250);
+    let mcap_path = out.join("hydraview.mcap");
+    let config_mcap = !args.no_mcap;
+    if config_mcap {
+        // A previous demo's file is replaced, not kept beside (the
+        // recorder never overwrites on its own).
+        match std::fs::remove_file(&mcap_path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| format!("removing {}", mcap_path.display()))
+            }
+            _ => {}
+        }
+        config.mcap = Some(McapConfig::new(mcap_path.to_string_lossy().into_owned()));
+    }
 
     let mut viewer = if args.no_subscriber {
         None
@@ -167,6 +186,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         view_lines.len(),
         out.display()
     );
+    if config_mcap {
+        eprintln!(
+            "demo: {} messages recorded in {} ({} dropped)",
+            summary.counters.mcap_messages,
+            mcap_path.display(),
+            summary.counters.mcap_dropped
+        );
+    }
     if frames.is_empty() {
         anyhow::bail!("no fused frame was published");
     }

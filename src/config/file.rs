@@ -16,6 +16,7 @@ use super::{
     DEFAULT_MAX_VIEW_SUBSCRIBERS, DEFAULT_RECV_BUFFER_BYTES, DEFAULT_REORDER_PACKETS,
     MAX_REORDER_PACKETS, VELODYNE_DATA_PORT,
 };
+use crate::pipeline::McapConfig;
 use crate::rig::Rig;
 
 #[derive(Debug, Deserialize)]
@@ -91,6 +92,10 @@ struct PipelineSection {
 #[serde(deny_unknown_fields)]
 struct RecordSection {
     dir: Option<String>,
+    mcap: Option<String>,
+    namespace: Option<String>,
+    rotate_mb: Option<f64>,
+    rotate_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -198,6 +203,44 @@ impl Ctx<'_> {
     }
 }
 
+impl RecordSection {
+    /// `[record] mcap` and its options, typed: the MCAP recording of the
+    /// fused output.
+    fn mcap(&self, ctx: &Ctx) -> Result<Option<McapConfig>, ConfigError> {
+        let Some(path) = self.mcap.as_deref() else {
+            for (key, set) in [
+                ("record.namespace", self.namespace.is_some()),
+                ("record.rotate_mb", self.rotate_mb.is_some()),
+                ("record.rotate_s", self.rotate_s.is_some()),
+            ] {
+                if set {
+                    return Err(ctx.err(key, "needs record.mcap (the recording's path)"));
+                }
+            }
+            return Ok(None);
+        };
+        if path.trim().is_empty() {
+            return Err(ctx.err("record.mcap", "empty; leave the key out to record nothing"));
+        }
+        let resolved = ctx.resolve(path);
+        let mut m = McapConfig::new(resolved.to_string_lossy().into_owned());
+        m.namespace = self.namespace.clone().unwrap_or_default();
+        if let Some(mb) = self.rotate_mb {
+            if !(mb.is_finite() && (1.0..=1_048_576.0).contains(&mb)) {
+                return Err(ctx.err(
+                    "record.rotate_mb",
+                    format!("must be in [1, 1048576] MB, got {mb}"),
+                ));
+            }
+            m.rotate_bytes = Some((mb * 1e6) as u64);
+        }
+        if self.rotate_s.is_some() {
+            m.rotate_after = Some(ctx.seconds("record.rotate_s", self.rotate_s, 60.0, 86_400.0)?);
+        }
+        Ok(Some(m))
+    }
+}
+
 /// Keys of one source that must not appear with another source.
 fn reject_keys(
     ctx: &Ctx,
@@ -288,6 +331,7 @@ impl ConfigFile {
             }
             Some(d) => Some(ctx.resolve(d)),
         };
+        let mcap = self.record.mcap(&ctx)?;
         let summary_period = ctx.seconds(
             "logging.summary_period_s",
             self.logging.summary_period_s,
@@ -321,6 +365,7 @@ impl ConfigFile {
             workers,
             reorder_packets,
             record_dir,
+            mcap,
             summary_period,
             watchdog,
         })

@@ -82,6 +82,8 @@ pub struct DaemonConfig {
     pub reorder_packets: u32,
     /// Directory to record raw inputs into while running, if any.
     pub record_dir: Option<PathBuf>,
+    /// The MCAP recording of the fused output (`[record] mcap`), if any.
+    pub mcap: Option<crate::pipeline::McapConfig>,
     /// Period of the tracing summaries (latency histograms, counters).
     pub summary_period: Duration,
     /// Readiness and watchdog behaviour.

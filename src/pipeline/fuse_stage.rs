@@ -23,6 +23,8 @@ use camera::FrameRing;
 use crossbeam_channel::Receiver;
 use velodyne::scan::Scan;
 use velodyne::udp::monotonic_ns;
+
+use super::mcap_output::McapOutput;
 use velodyne::Point;
 
 use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
@@ -176,6 +178,8 @@ pub(super) struct FuseSetup {
     pub workers: usize,
     pub stats: Arc<PipelineStats>,
     pub events: Option<EventSender>,
+    /// The MCAP recording of each fused frame, if configured.
+    pub mcap: Option<McapOutput>,
 }
 
 impl FuseSetup {
@@ -185,13 +189,23 @@ impl FuseSetup {
         rings: &[Arc<FrameRing>],
         stats: Arc<PipelineStats>,
         events: Option<EventSender>,
-    ) -> FuseSetup {
-        FuseSetup {
+    ) -> Result<FuseSetup, super::PipelineError> {
+        let mcap = match &config.mcap {
+            None => None,
+            Some(m) => Some(McapOutput::start(
+                m,
+                &config.rig,
+                super::mcap_output::measure_utc(),
+                stats.clone(),
+            )?),
+        };
+        Ok(FuseSetup {
             cameras: CameraCtx::for_rig(&config.rig, rings),
             workers: config.worker_count(),
             stats,
             events,
-        }
+            mcap,
+        })
     }
 }
 
@@ -491,6 +505,14 @@ impl<'p> FuseStage<'p> {
             published_ns.saturating_sub(scan.end_ns),
         );
         let cloud_points = self.publish_cloud(scan)?;
+        if let Some(mcap) = self.setup.mcap.as_mut() {
+            mcap.on_fused(
+                scan,
+                &decisions,
+                self.scratch.iter().map(|s| s.cloud.as_slice()),
+                &self.setup.cameras,
+            );
+        }
         if let Some(tx) = &self.setup.events {
             let ev = PipelineEvent::Published(PublishedFrame {
                 scan_seq: scan.seq,

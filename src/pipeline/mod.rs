@@ -37,6 +37,7 @@ mod channels;
 mod clocked;
 mod fast;
 mod fuse_stage;
+mod mcap_output;
 pub mod ratelimit;
 mod record;
 mod runner;
@@ -54,6 +55,7 @@ use std::time::Duration;
 
 pub use accounting::{LidarCounters, ScanLedger};
 pub use channels::Overflow;
+pub use mcap_output::{McapConfig, McapStartError};
 pub use record::RecordError;
 pub use sources::ReplayClock;
 pub use stats::{Counter, Counters, Histogram, LatencySummary, PipelineStats, Stage};
@@ -126,6 +128,9 @@ pub struct PipelineConfig {
     /// Record the raw inputs (pcap + camera recordings) into this directory
     /// while running: `lidar.pcap` and `cameras/<name>/`.
     pub record: Option<PathBuf>,
+    /// Record the fused output (clouds, chosen images, camera info, TF,
+    /// sync decisions) as MCAP in the ROS 2 profile.
+    pub mcap: Option<McapConfig>,
     /// Synchronizer tuning.
     pub sync: SyncConfig,
     /// Decode/fuse worker threads; 0 = one per available core, at most one
@@ -170,6 +175,7 @@ impl PipelineConfig {
             cameras,
             prefix: crate::transport::DEFAULT_PREFIX.to_owned(),
             record: None,
+            mcap: None,
             sync: SyncConfig::default(),
             workers: 0,
             lidar_delay_ns: 0,
@@ -322,6 +328,9 @@ pub enum PipelineError {
     /// Recording the inputs failed at start.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// The MCAP recording could not start.
+    #[error(transparent)]
+    Mcap(#[from] McapStartError),
     /// A pipeline thread could not be started or died.
     #[error("pipeline thread {thread}: {reason}")]
     Thread {

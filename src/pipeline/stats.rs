@@ -258,6 +258,11 @@ pub struct Counters {
     /// Streaming views whose image was copied from the fused frame's decode
     /// (a sector ending after the scan's cut) instead of decoded again.
     pub view_decodes_shared: u64,
+    /// Messages queued for the MCAP recording.
+    pub mcap_messages: u64,
+    /// Messages the MCAP recording could not take (queue full, recording
+    /// stopped on an error, image gone from its ring).
+    pub mcap_dropped: u64,
 }
 
 macro_rules! atomic_counters {
@@ -303,6 +308,8 @@ atomic_counters!(
     sectors_dropped,
     decodes_shared,
     view_decodes_shared,
+    mcap_messages,
+    mcap_dropped,
 );
 
 /// Shared statistics: atomics for counters, a mutex per histogram (each is

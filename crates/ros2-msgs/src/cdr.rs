@@ -83,6 +83,13 @@ impl<'a> CdrWriter<'a> {
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
 
+    /// Writes an aligned `uint64` (8-byte alignment, XCDR1).
+    #[inline]
+    pub fn u64(&mut self, v: u64) {
+        self.align(8);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+
     /// Writes an aligned `float32`.
     #[inline]
     pub fn f32(&mut self, v: f32) {

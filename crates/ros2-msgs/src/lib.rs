@@ -40,6 +40,7 @@
 pub mod cdr;
 pub mod error;
 pub mod geometry_msgs;
+pub mod hydraview_msgs;
 pub mod message;
 pub mod nav_msgs;
 pub mod point_cloud;

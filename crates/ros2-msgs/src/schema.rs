@@ -201,3 +201,26 @@ pub static ODOMETRY: MsgDef = MsgDef {
            geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n",
     deps: &[&HEADER, &POSE_WITH_COVARIANCE, &TWIST_WITH_COVARIANCE],
 };
+
+/// hydraview_msgs/CameraSync: one camera's synchronization decision.
+pub static CAMERA_SYNC: MsgDef = MsgDef {
+    name: "hydraview_msgs/CameraSync",
+    text:
+        "# Camera index, clockwise from the front, and its rig name.\nuint8 camera\nstring name\n\
+           # 0 fresh, 1 late, 2 missing.\nuint8 status\n\
+           # When the sweep crossed the camera, CLOCK_MONOTONIC ns.\nuint64 target_mono_ns\n\
+           # The chosen frame (has_frame false when missing): sequence number and\n\
+           # exposure midpoint, CLOCK_MONOTONIC ns.\nbool has_frame\nuint64 frame_seq\n\
+           uint64 frame_mono_ns\n# frame - target, and the threshold it was judged against, ms.\n\
+           float64 gap_ms\nfloat64 threshold_ms\n",
+    deps: &[],
+};
+
+/// hydraview_msgs/SyncStatus: every camera's decision for one fused frame.
+pub static SYNC_STATUS: MsgDef = MsgDef {
+    name: "hydraview_msgs/SyncStatus",
+    text: "# Stamped at the scan's first firing (UTC), frame lidar.\nstd_msgs/Header header\n\
+           uint64 scan_seq\n# The scan's first and last firing, CLOCK_MONOTONIC ns.\n\
+           uint64 scan_start_mono_ns\nuint64 scan_end_mono_ns\nCameraSync[] cameras\n",
+    deps: &[&HEADER, &CAMERA_SYNC],
+};
