@@ -7,6 +7,7 @@
 //! and, on a machine with only the Rust toolchain, prints SKIPPED with the
 //! reason and how to install them instead of failing the README's command.
 
+mod python_common;
 mod transport_common;
 
 use std::process::Command;
@@ -17,28 +18,9 @@ use transport_common::*;
 
 #[test]
 fn python_example_reads_header_and_layers_into_numpy() {
-    let required = std::env::var("HYDRAVIEW_PYTHON").ok();
-    let py = required.clone().unwrap_or_else(|| "python3".to_owned());
-    let probe = Command::new(&py)
-        .args(["-c", "import iceoryx2, numpy"])
-        .output();
-    let missing = match &probe {
-        Ok(out) if out.status.success() => None,
-        Ok(out) => Some(String::from_utf8_lossy(&out.stderr).into_owned()),
-        Err(e) => Some(format!("cannot run `{py}`: {e}")),
-    };
-    if let Some(why) = missing {
-        let how = format!(
-            "`{py}` lacks iceoryx2/numpy: run `{py} -m pip install iceoryx2==0.10.0 numpy` \
-             (or point HYDRAVIEW_PYTHON at a venv that has them)\n{why}"
-        );
-        assert!(
-            required.is_none(),
-            "HYDRAVIEW_PYTHON is set, so this must run: {how}"
-        );
-        println!("SKIPPED: {how}");
+    let Some(py) = python_common::python_with("iceoryx2, numpy", "iceoryx2==0.10.0 numpy") else {
         return;
-    }
+    };
     let prefix = prefix("python");
     let publisher = FusedPublisher::builder()
         .prefix(&prefix)

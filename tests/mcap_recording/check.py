@@ -18,7 +18,7 @@ import sys
 import tomllib
 from collections import defaultdict
 
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from pathlib import Path
 
@@ -73,15 +73,24 @@ def quat_rotate(q, v):
 
 
 def check_partial(path):
+    """Every complete record of a file cut short: the stream reader reads
+    record by record (message order sorting would need the whole file)."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
     n = 0
+    channels = {}
     topics = defaultdict(int)
     with open(path, "rb") as f:
         try:
-            for schema, channel, message in NonSeekingReader(f).iter_messages():
-                topics[channel.topic] += 1
-                n += 1
-        except Exception as e:  # a torn last chunk ends the read, as it should
-            print(f"note: stopped at a torn record ({type(e).__name__})", file=sys.stderr)
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topics[channels.get(record.channel_id, "?")] += 1
+                    n += 1
+        except Exception as e:  # the torn last chunk ends the read, as it should
+            print(f"note: stopped at the torn end ({type(e).__name__})", file=sys.stderr)
     if n == 0:
         fail("no message readable in the cut file")
     if topics.get("/hydraview/points", 0) == 0:
