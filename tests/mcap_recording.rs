@@ -2,8 +2,8 @@
 //! the Python `mcap` package and `rosbags` (`tests/mcap_recording/check.py`),
 //! which decode every topic and check it against the rig file. Also: a
 //! daemon killed with SIGKILL mid-recording leaves a file whose complete
-//! chunks are readable, and a recording that cannot be opened is refused
-//! before the pipeline starts, naming the path.
+//! chunks are readable; a recording that cannot be opened, or that fills
+//! its disk, stops alone while publishing goes on.
 
 mod daemon_config;
 mod python_common;
@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use hydraview::pipeline::{
-    self, CameraSource, LidarSource, McapConfig, PipelineConfig, PipelineError, ReplayRate,
+    self, CameraSource, LidarSource, McapConfig, PipelineConfig, ReplayRate,
 };
 use hydraview::rig::Rig;
 
@@ -111,15 +111,21 @@ fn a_fast_replay_records_every_topic_for_mcap_and_rosbags() {
 }
 
 #[test]
-fn a_recording_that_cannot_open_is_refused_naming_the_path() {
+fn a_recording_that_cannot_open_leaves_the_pipeline_publishing() {
     let mut config = fast_config("ro");
     // /proc refuses new files even to root.
     config.mcap = Some(McapConfig::new("/proc/hydraview-test.mcap"));
-    let err = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None)
-        .expect_err("an unwritable recording path must stop the start");
-    assert!(matches!(err, PipelineError::Mcap(_)), "{err:?}");
-    let chain = format!("{:#}", anyhow::Error::from(err));
-    assert!(chain.contains("/proc/hydraview-test.mcap"), "{chain}");
+    let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None)
+        .expect("an unwritable recording must not stop the pipeline");
+    let c = &summary.counters;
+    assert!(c.published > 10, "only {} fused frames", c.published);
+    assert_eq!(c.mcap_messages, 0);
+    assert!(
+        c.mcap_dropped >= 9 * c.published,
+        "every message not recorded is counted: {} for {} frames",
+        c.mcap_dropped,
+        c.published
+    );
 }
 
 /// `hydraview run` recording in real time, killed with SIGKILL: no summary
@@ -186,4 +192,84 @@ fn a_killed_daemon_leaves_its_complete_chunks_readable() {
         String::from_utf8_lossy(&out.stderr)
     );
     println!("check.py --partial: {stdout}");
+}
+
+/// `hydraview run` recording onto a 3 MB tmpfs (in a mount namespace of the
+/// test's own): the disk fills, the recording stops with the OS's reason,
+/// and the replay is published to its end.
+#[test]
+fn a_full_disk_stops_the_recording_not_the_daemon() {
+    let dir = scratch("full");
+    let disk = dir.join("disk");
+    std::fs::create_dir_all(&disk).unwrap();
+    let config = daemon_config::write_config(
+        &dir,
+        &fixture(),
+        &format!("hv-mcap-full-{}", std::process::id()),
+    );
+    let mut text = std::fs::read_to_string(&config)
+        .unwrap()
+        .replace("pace = \"realtime\"", "pace = \"fast\"");
+    text.push_str(&format!(
+        "[record]\nmcap = \"{}\"\n",
+        disk.join("rec.mcap").display()
+    ));
+    std::fs::write(&config, text).unwrap();
+    let probe = Command::new("unshare")
+        .args([
+            "-m",
+            "sh",
+            "-c",
+            "mount -t tmpfs -o size=1m tmpfs \"$1\"",
+            "sh",
+        ])
+        .arg(&disk)
+        .output();
+    match probe {
+        Ok(o) if o.status.success() => {}
+        other => {
+            println!(
+                "SKIPPED: cannot mount a tmpfs in a private mount namespace here \
+                 (needs root and util-linux `unshare`): {other:?}"
+            );
+            return;
+        }
+    }
+    let out = Command::new("unshare")
+        .args([
+            "-m",
+            "sh",
+            "-c",
+            "mount -t tmpfs -o size=3m tmpfs \"$1\" && exec \"$2\" run --config \"$3\"",
+            "sh",
+        ])
+        .arg(&disk)
+        .arg(env!("CARGO_BIN_EXE_hydraview"))
+        .arg(&config)
+        .env("RUST_LOG", "info")
+        .stdin(Stdio::null())
+        .output()
+        .expect("run the daemon");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "the daemon failed:\n{stderr}");
+    assert!(
+        stderr.contains("No space left on device"),
+        "the OS's reason is not in the log:\n{stderr}"
+    );
+    let published: u64 = stderr
+        .lines()
+        .find_map(|l| {
+            let (_, rest) = l.split_once("run ended after")?;
+            let (head, _) = rest.split_once(" published")?;
+            head.rsplit(' ').next()?.parse().ok()
+        })
+        .unwrap_or_else(|| panic!("no final summary:\n{stderr}"));
+    assert!(
+        published > 10,
+        "only {published} frames published:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("dropped") && stderr.contains("MCAP recording:"),
+        "no recording summary:\n{stderr}"
+    );
 }

@@ -69,6 +69,10 @@ pub struct Args {
     /// nearest frame).
     #[arg(long)]
     pub view_max_wait_ms: Option<f64>,
+    /// Also record the fused output as MCAP into this file (the daemon's
+    /// `[record] mcap`), to measure what recording costs.
+    #[arg(long)]
+    pub mcap: Option<PathBuf>,
     /// Internal: be the view subscriber process for this prefix and
     /// camera count (`PREFIX:N`), printing one line per view.
     #[arg(long, hide = true)]
@@ -279,6 +283,11 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     }
     if let Some(n) = args.reorder_packets {
         config.reorder_packets = n;
+    }
+    if let Some(path) = &args.mcap {
+        config.mcap = Some(hydraview::pipeline::McapConfig::new(
+            path.to_string_lossy().into_owned(),
+        ));
     }
     // The peak memory measured is the pipeline's, not the set-up's (the
     // recording generated or looped above).

@@ -325,6 +325,14 @@ fn log_final(s: &Summary) {
         c.missing,
         s.shared_memory_bytes as f64 / 1e6
     );
+    if c.mcap_messages + c.mcap_dropped > 0 {
+        tracing::info!(
+            target: "hydraview::summary",
+            "MCAP recording: {} messages queued, {} dropped",
+            c.mcap_messages,
+            c.mcap_dropped
+        );
+    }
     for (stage, lat) in &s.stages {
         tracing::info!(target: "hydraview::summary", "stage {}: {lat}", stage.name());
     }

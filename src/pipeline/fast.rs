@@ -183,7 +183,7 @@ pub(super) fn start(
         Counter::jobs_dropped,
     );
     let sync = SyncStage::for_pipeline(&config, job_tx, stats.clone())?;
-    let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone())?;
+    let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone());
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let counters = LidarSlot::default();
     let replay = FastReplay {

@@ -189,23 +189,22 @@ impl FuseSetup {
         rings: &[Arc<FrameRing>],
         stats: Arc<PipelineStats>,
         events: Option<EventSender>,
-    ) -> Result<FuseSetup, super::PipelineError> {
-        let mcap = match &config.mcap {
-            None => None,
-            Some(m) => Some(McapOutput::start(
+    ) -> FuseSetup {
+        let mcap = config.mcap.as_ref().map(|m| {
+            McapOutput::start(
                 m,
                 &config.rig,
                 super::mcap_output::measure_utc(),
                 stats.clone(),
-            )?),
-        };
-        Ok(FuseSetup {
+            )
+        });
+        FuseSetup {
             cameras: CameraCtx::for_rig(&config.rig, rings),
             workers: config.worker_count(),
             stats,
             events,
             mcap,
-        })
+        }
     }
 }
 

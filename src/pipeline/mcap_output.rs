@@ -6,7 +6,10 @@
 //! `mcap-record` writer thread does the file I/O behind a bounded queue, so
 //! a slow or full disk drops messages and counts them
 //! ([`Counter::mcap_dropped`]), and never holds the pipeline back. A write
-//! error stops the recording alone; publishing goes on.
+//! error stops the recording alone; publishing goes on. So does a
+//! recording that cannot even start (a read-only or missing directory):
+//! the error is logged with its cause and every message is counted as
+//! dropped, but the vehicle keeps its perception.
 //!
 //! Topics: see [`crate::export::Topics`]. `camera_info` and `/tf_static`
 //! are written at the start and again once a second of scan time, so a
@@ -58,17 +61,6 @@ impl McapConfig {
     }
 }
 
-/// Why the recording could not start.
-#[derive(Debug, thiserror::Error)]
-#[error("MCAP recording {path}")]
-pub struct McapStartError {
-    /// The configured path.
-    pub path: String,
-    /// The recorder's error.
-    #[source]
-    pub source: mcap_record::RecordError,
-}
-
 struct CameraChannels {
     image: ChannelId,
     info: ChannelId,
@@ -99,14 +91,15 @@ pub(super) struct McapOutput {
 const STATIC_EVERY_NS: u64 = 1_000_000_000;
 
 impl McapOutput {
-    /// Opens the first file (errors here, before the pipeline runs) and
-    /// starts the writer thread.
+    /// Opens the first file and starts the writer thread. If the file
+    /// cannot be opened, the error is logged and the output only counts
+    /// what it could not record.
     pub fn start(
         config: &McapConfig,
         rig: &Rig,
         utc: UtcMapping,
         stats: Arc<PipelineStats>,
-    ) -> Result<McapOutput, McapStartError> {
+    ) -> McapOutput {
         let topics = Topics::new(&config.namespace, rig);
         // JPEG does not compress (zstd: 96 % for +3.7 ms a frame, measured
         // in mcap-record): chunks are stored as they are.
@@ -141,12 +134,19 @@ impl McapOutput {
             })
             .collect();
         rec.add_metadata("hydraview", metadata(rig, &topics, utc));
-        let recording = rec.start().map_err(|source| McapStartError {
-            path: config.path.clone(),
-            source,
-        })?;
-        Ok(McapOutput {
-            recording: Some(recording),
+        let recording = match rec.start() {
+            Ok(r) => Some(r),
+            Err(source) => {
+                tracing::error!(
+                    "MCAP recording {}: {}: not recording; publishing goes on",
+                    config.path,
+                    error_chain(&source)
+                );
+                None
+            }
+        };
+        McapOutput {
+            recording,
             utc,
             rig: rig.clone(),
             names: rig.cameras.iter().map(|c| c.name.clone()).collect(),
@@ -161,11 +161,12 @@ impl McapOutput {
             jpeg: Vec::new(),
             stats,
             reported_error: false,
-        })
+        }
     }
 
     fn log(&mut self, channel: ChannelId, stamp_utc_ns: u64, data: Vec<u8>) {
         let Some(recording) = &self.recording else {
+            self.stats.bump(Counter::mcap_dropped);
             return;
         };
         if recording.try_log(channel, stamp_utc_ns, stamp_utc_ns, data) {
@@ -293,6 +294,18 @@ impl Drop for McapOutput {
     fn drop(&mut self) {
         self.finish();
     }
+}
+
+/// `error: cause: cause…`, the whole source chain on one log line.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(cause) = next {
+        s.push_str(": ");
+        s.push_str(&cause.to_string());
+        next = cause.source();
+    }
+    s
 }
 
 /// The `hydraview` metadata record: enough to recover the monotonic time of

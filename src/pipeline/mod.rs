@@ -55,7 +55,7 @@ use std::time::Duration;
 
 pub use accounting::{LidarCounters, ScanLedger};
 pub use channels::Overflow;
-pub use mcap_output::{McapConfig, McapStartError};
+pub use mcap_output::McapConfig;
 pub use record::RecordError;
 pub use sources::ReplayClock;
 pub use stats::{Counter, Counters, Histogram, LatencySummary, PipelineStats, Stage};
@@ -328,9 +328,6 @@ pub enum PipelineError {
     /// Recording the inputs failed at start.
     #[error(transparent)]
     Record(#[from] RecordError),
-    /// The MCAP recording could not start.
-    #[error(transparent)]
-    Mcap(#[from] McapStartError),
     /// A pipeline thread could not be started or died.
     #[error("pipeline thread {thread}: {reason}")]
     Thread {

@@ -146,7 +146,7 @@ pub(super) async fn start(
     let (done_tx, done) = tokio::sync::oneshot::channel();
     let fuse = FuseParts {
         publishers,
-        setup: FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone())?,
+        setup: FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone()),
         jobs: job_rx,
         done: done_tx,
     };
