@@ -130,11 +130,7 @@ async fn stalled_client_does_not_block_publish_or_grow_memory() {
         "the stalled client's messages must be replaced: {stats:?}"
     );
     assert_eq!(stats.clients, 2, "both clients still connected");
-    assert!(
-        growth < 50 * MIB as u64,
-        "RSS grew by {} MiB",
-        growth >> 20
-    );
+    assert!(growth < 50 * MIB as u64, "RSS grew by {} MiB", growth >> 20);
     drop(stalled);
     reader_task.abort();
 }
