@@ -29,6 +29,13 @@
 //! being written, and slows no one else. A client that lets JSON messages
 //! pile up (more than [`ServerBuilder::max_control_queue`]) is disconnected.
 //!
+//! Measured on this project's 2-core machine (`cargo test -p foxglove-live
+//! -- --nocapture`): a publish with no subscriber costs 180 ns in a debug
+//! build, 36 ns in release (1 MiB payload, not copied). With one stalled
+//! and one reading client, 200 messages of 1 MiB every 2 ms spent 35-185 ms
+//! in `publish` in all (the worst single call 3-10 ms, on a shared
+//! machine), the reading client got the newest one, and RSS grew by 2-3 MiB.
+//!
 //! The server runs on a one-thread tokio runtime of its own, started by
 //! [`ServerBuilder::start`] and stopped by [`Server::shutdown`] or drop.
 //!

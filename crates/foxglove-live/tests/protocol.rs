@@ -291,3 +291,31 @@ fn no_subscriber_publish_cost() {
     println!("no-subscriber publish of a 1 MiB payload: {per:?} per call ({n} calls)");
     assert!(per < Duration::from_micros(20), "{per:?}");
 }
+
+#[tokio::test]
+async fn clients_beyond_max_clients_are_refused() {
+    let server = Server::builder()
+        .bind("127.0.0.1:0".parse().unwrap())
+        .max_clients(1)
+        .start()
+        .unwrap();
+    let mut first = connect(server.local_addr()).await;
+    next_op(&mut first, "serverInfo").await;
+    let err = connect_with(server.local_addr(), Some("foxglove.websocket.v1"))
+        .await
+        .expect_err("second client must be refused");
+    match err {
+        tokio_tungstenite::tungstenite::Error::Http(response) => {
+            assert_eq!(response.status(), 503)
+        }
+        other => panic!("expected an HTTP refusal, got {other:?}"),
+    }
+    drop(first);
+    let deadline = Instant::now() + TIMEOUT;
+    while server.stats().clients != 0 {
+        assert!(Instant::now() < deadline, "disconnect not seen");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let mut again = connect(server.local_addr()).await;
+    next_op(&mut again, "serverInfo").await;
+}
