@@ -67,7 +67,7 @@ fn a_fast_replay_records_every_topic_for_mcap_and_rosbags() {
     let out = scratch("fast");
     let path = out.join("hydraview.mcap");
     let mut config = fast_config("fast");
-    config.mcap = Some(McapConfig::new(path.to_string_lossy().into_owned()));
+    config.ros.mcap = Some(McapConfig::new(path.to_string_lossy().into_owned()));
     let wall_start = wall_ns();
     let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
     let wall_end = wall_ns();
@@ -114,7 +114,7 @@ fn a_fast_replay_records_every_topic_for_mcap_and_rosbags() {
 fn a_recording_that_cannot_open_leaves_the_pipeline_publishing() {
     let mut config = fast_config("ro");
     // /proc refuses new files even to root.
-    config.mcap = Some(McapConfig::new("/proc/hydraview-test.mcap"));
+    config.ros.mcap = Some(McapConfig::new("/proc/hydraview-test.mcap"));
     let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None)
         .expect("an unwritable recording must not stop the pipeline");
     let c = &summary.counters;

@@ -285,7 +285,7 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         config.reorder_packets = n;
     }
     if let Some(path) = &args.mcap {
-        config.mcap = Some(hydraview::pipeline::McapConfig::new(
+        config.ros.mcap = Some(hydraview::pipeline::McapConfig::new(
             path.to_string_lossy().into_owned(),
         ));
     }

@@ -56,6 +56,11 @@ pub struct Args {
     /// Do not record `<out>/hydraview.mcap`.
     #[arg(long)]
     pub no_mcap: bool,
+    /// Also serve the fused output live over the Foxglove WebSocket
+    /// protocol on this address (e.g. `127.0.0.1:8765`; open
+    /// `ws://127.0.0.1:8765` in Foxglove or Lichtblick).
+    #[arg(long)]
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// Finds the fixture: `--fixture`, else `fixtures/demo` under the working
@@ -123,6 +128,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.heartbeat = Duration::from_millis(250);
     let mcap_path = out.join("hydraview.mcap");
     let config_mcap = !args.no_mcap;
+    config.ros.foxglove = args.foxglove;
     if config_mcap {
         // A previous demo's file is replaced, not kept beside (the
         // recorder never overwrites on its own).
@@ -132,7 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             _ => {}
         }
-        config.mcap = Some(McapConfig::new(mcap_path.to_string_lossy().into_owned()));
+        config.ros.mcap = Some(McapConfig::new(mcap_path.to_string_lossy().into_owned()));
     }
 
     let mut viewer = if args.no_subscriber {

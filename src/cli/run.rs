@@ -157,7 +157,7 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
     p.points_qos = Qos::POINTS.with_max_subscribers(c.transport.max_subscribers);
     p.view_qos = Qos::VIEWS.with_max_subscribers(c.transport.max_view_subscribers);
     p.record = c.record_dir.clone();
-    p.mcap = c.mcap.clone();
+    p.ros = c.ros.clone();
     p.sync = SyncConfig {
         threshold: match c.sync {
             SyncThreshold::Auto => ThresholdMode::Auto,

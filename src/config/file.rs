@@ -16,7 +16,7 @@ use super::{
     DEFAULT_MAX_VIEW_SUBSCRIBERS, DEFAULT_RECV_BUFFER_BYTES, DEFAULT_REORDER_PACKETS,
     MAX_REORDER_PACKETS, VELODYNE_DATA_PORT,
 };
-use crate::pipeline::McapConfig;
+use crate::pipeline::{McapConfig, RosOutputConfig};
 use crate::rig::Rig;
 
 #[derive(Debug, Deserialize)]
@@ -37,6 +37,8 @@ pub(super) struct ConfigFile {
     pipeline: PipelineSection,
     #[serde(default)]
     record: RecordSection,
+    #[serde(default)]
+    foxglove: FoxgloveSection,
     #[serde(default)]
     logging: LoggingSection,
     #[serde(default)]
@@ -96,6 +98,13 @@ struct RecordSection {
     namespace: Option<String>,
     rotate_mb: Option<f64>,
     rotate_s: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FoxgloveSection {
+    listen: Option<String>,
+    namespace: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -209,7 +218,6 @@ impl RecordSection {
     fn mcap(&self, ctx: &Ctx) -> Result<Option<McapConfig>, ConfigError> {
         let Some(path) = self.mcap.as_deref() else {
             for (key, set) in [
-                ("record.namespace", self.namespace.is_some()),
                 ("record.rotate_mb", self.rotate_mb.is_some()),
                 ("record.rotate_s", self.rotate_s.is_some()),
             ] {
@@ -224,7 +232,6 @@ impl RecordSection {
         }
         let resolved = ctx.resolve(path);
         let mut m = McapConfig::new(resolved.to_string_lossy().into_owned());
-        m.namespace = self.namespace.clone().unwrap_or_default();
         if let Some(mb) = self.rotate_mb {
             if !(mb.is_finite() && (1.0..=1_048_576.0).contains(&mb)) {
                 return Err(ctx.err(
@@ -267,6 +274,7 @@ impl ConfigFile {
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
         let ctx = Ctx { path, dir };
         let (rig, rig_source) = self.rig(&ctx)?;
+        let ros = self.ros(&ctx)?;
         let lidar = lidar_input(&ctx, self.lidar_input)?;
         let cameras = camera_input(&ctx, self.camera_input, &rig)?;
         let transport = transport(&ctx, self.transport)?;
@@ -331,7 +339,6 @@ impl ConfigFile {
             }
             Some(d) => Some(ctx.resolve(d)),
         };
-        let mcap = self.record.mcap(&ctx)?;
         let summary_period = ctx.seconds(
             "logging.summary_period_s",
             self.logging.summary_period_s,
@@ -365,9 +372,41 @@ impl ConfigFile {
             workers,
             reorder_packets,
             record_dir,
-            mcap,
+            ros,
             summary_period,
             watchdog,
+        })
+    }
+
+    /// `[record] mcap` and `[foxglove]`: the ROS 2 outputs, with the one
+    /// namespace they share.
+    fn ros(&self, ctx: &Ctx) -> Result<RosOutputConfig, ConfigError> {
+        let namespace = match (&self.record.namespace, &self.foxglove.namespace) {
+            (Some(a), Some(b)) if a != b => {
+                return Err(ctx.err(
+                    "foxglove.namespace",
+                    format!(
+                        "`{b}` differs from record.namespace `{a}`; the ROS outputs share one \
+                         namespace, give it once"
+                    ),
+                ))
+            }
+            (Some(n), _) | (None, Some(n)) => n.clone(),
+            (None, None) => String::new(),
+        };
+        let foxglove = match self.foxglove.listen.as_deref() {
+            None => None,
+            Some(s) => Some(s.parse::<SocketAddr>().map_err(|e| {
+                ctx.err(
+                    "foxglove.listen",
+                    format!("`{s}` is not an address:port ({e}); e.g. \"127.0.0.1:8765\""),
+                )
+            })?),
+        };
+        Ok(RosOutputConfig {
+            namespace,
+            mcap: self.record.mcap(ctx)?,
+            foxglove,
         })
     }
 

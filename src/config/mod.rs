@@ -82,8 +82,9 @@ pub struct DaemonConfig {
     pub reorder_packets: u32,
     /// Directory to record raw inputs into while running, if any.
     pub record_dir: Option<PathBuf>,
-    /// The MCAP recording of the fused output (`[record] mcap`), if any.
-    pub mcap: Option<crate::pipeline::McapConfig>,
+    /// The ROS 2 outputs: the MCAP recording (`[record] mcap`), the
+    /// Foxglove live server (`[foxglove] listen`), their namespace.
+    pub ros: crate::pipeline::RosOutputConfig,
     /// Period of the tracing summaries (latency histograms, counters).
     pub summary_period: Duration,
     /// Readiness and watchdog behaviour.

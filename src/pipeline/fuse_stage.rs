@@ -24,7 +24,7 @@ use crossbeam_channel::Receiver;
 use velodyne::scan::Scan;
 use velodyne::udp::monotonic_ns;
 
-use super::mcap_output::McapOutput;
+use super::ros_output::RosOutput;
 use velodyne::Point;
 
 use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
@@ -178,8 +178,8 @@ pub(super) struct FuseSetup {
     pub workers: usize,
     pub stats: Arc<PipelineStats>,
     pub events: Option<EventSender>,
-    /// The MCAP recording of each fused frame, if configured.
-    pub mcap: Option<McapOutput>,
+    /// The ROS 2 outputs of each fused frame (MCAP, Foxglove), if any.
+    pub ros: Option<RosOutput>,
 }
 
 impl FuseSetup {
@@ -190,11 +190,11 @@ impl FuseSetup {
         stats: Arc<PipelineStats>,
         events: Option<EventSender>,
     ) -> FuseSetup {
-        let mcap = config.mcap.as_ref().map(|m| {
-            McapOutput::start(
-                m,
+        let ros = config.ros.any().then(|| {
+            RosOutput::start(
+                &config.ros,
                 &config.rig,
-                super::mcap_output::measure_utc(),
+                super::ros_output::measure_utc(),
                 stats.clone(),
             )
         });
@@ -203,7 +203,7 @@ impl FuseSetup {
             workers: config.worker_count(),
             stats,
             events,
-            mcap,
+            ros,
         }
     }
 }
@@ -504,8 +504,8 @@ impl<'p> FuseStage<'p> {
             published_ns.saturating_sub(scan.end_ns),
         );
         let cloud_points = self.publish_cloud(scan)?;
-        if let Some(mcap) = self.setup.mcap.as_mut() {
-            mcap.on_fused(
+        if let Some(ros) = self.setup.ros.as_mut() {
+            ros.on_fused(
                 scan,
                 &decisions,
                 self.scratch.iter().map(|s| s.cloud.as_slice()),

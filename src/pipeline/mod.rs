@@ -37,9 +37,9 @@ mod channels;
 mod clocked;
 mod fast;
 mod fuse_stage;
-mod mcap_output;
 pub mod ratelimit;
 mod record;
+mod ros_output;
 mod runner;
 mod sources;
 pub mod stats;
@@ -55,8 +55,8 @@ use std::time::Duration;
 
 pub use accounting::{LidarCounters, ScanLedger};
 pub use channels::Overflow;
-pub use mcap_output::McapConfig;
 pub use record::RecordError;
+pub use ros_output::{McapConfig, RosOutputConfig};
 pub use sources::ReplayClock;
 pub use stats::{Counter, Counters, Histogram, LatencySummary, PipelineStats, Stage};
 
@@ -128,9 +128,10 @@ pub struct PipelineConfig {
     /// Record the raw inputs (pcap + camera recordings) into this directory
     /// while running: `lidar.pcap` and `cameras/<name>/`.
     pub record: Option<PathBuf>,
-    /// Record the fused output (clouds, chosen images, camera info, TF,
-    /// sync decisions) as MCAP in the ROS 2 profile.
-    pub mcap: Option<McapConfig>,
+    /// The fused output (clouds, chosen images, camera info, TF, sync
+    /// decisions) in ROS 2 messages: recorded as MCAP, served live to
+    /// Foxglove.
+    pub ros: RosOutputConfig,
     /// Synchronizer tuning.
     pub sync: SyncConfig,
     /// Decode/fuse worker threads; 0 = one per available core, at most one
@@ -175,7 +176,7 @@ impl PipelineConfig {
             cameras,
             prefix: crate::transport::DEFAULT_PREFIX.to_owned(),
             record: None,
-            mcap: None,
+            ros: RosOutputConfig::default(),
             sync: SyncConfig::default(),
             workers: 0,
             lidar_delay_ns: 0,

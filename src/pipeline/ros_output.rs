@@ -1,25 +1,31 @@
-//! The MCAP recording of the fused output (ROS 2 profile: the format
-//! `ros2 bag record -s mcap` writes and Foxglove, Lichtblick and `rosbags`
-//! open), written by the fuse stage after each fused frame is published.
+//! The fused output in ROS 2 messages, encoded once per fused frame and
+//! handed to every sink configured: the MCAP recording (ROS 2 profile: the
+//! format `ros2 bag record -s mcap` writes and Foxglove, Lichtblick and
+//! `rosbags` open) and the Foxglove WebSocket live server. Both sinks see
+//! the same topic table ([`Topics`]), registered once from one list.
 //!
-//! The stage only encodes (a 30k-point cloud in ~50 µs) and queues: the
-//! `mcap-record` writer thread does the file I/O behind a bounded queue, so
-//! a slow or full disk drops messages and counts them
-//! ([`Counter::mcap_dropped`]), and never holds the pipeline back. A write
-//! error stops the recording alone; publishing goes on. So does a
-//! recording that cannot even start (a read-only or missing directory):
-//! the error is logged with its cause and every message is counted as
-//! dropped, but the vehicle keeps its perception.
+//! The fuse stage only encodes (a 30k-point cloud in ~50 µs) and hands
+//! over: the `mcap-record` writer thread does the file I/O behind a bounded
+//! queue, and the live server keeps the newest message per client and
+//! subscription. A slow or full disk, or a slow client, drops messages and
+//! counts them ([`Counter::mcap_dropped`], the server's stats), never holds
+//! the pipeline back. A write error stops the recording alone; publishing
+//! goes on. So does a recording that cannot even start (a read-only or
+//! missing directory) or a live server whose port is taken: the error is
+//! logged with its cause, but the vehicle keeps its perception. A topic
+//! no sink wants (no recording, no live subscriber) is not encoded.
 //!
-//! Topics: see [`crate::export::Topics`]. `camera_info` and `/tf_static`
-//! are written at the start and again once a second of scan time, so a
-//! rotated file or a reader that seeks into the middle still has them.
+//! `camera_info` and `/tf_static` are sent at the start and again once a
+//! second of scan time, so a rotated file, a reader that seeks into the
+//! middle or a client that connects late still has them.
 
 use std::collections::BTreeMap;
+use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use mcap_record::{ChannelId, Compression, Recorder, Recording};
+use foxglove_live::{Channel, Server};
+use mcap_record::{Compression, Recorder, Recording};
 use ros2_msgs::hydraview_msgs::SyncStatus;
 use ros2_msgs::point_cloud::{encode_colored_cloud, encode_velodyne_cloud};
 use ros2_msgs::sensor_msgs::{CameraInfo, CompressedImage, PointCloud2};
@@ -41,8 +47,6 @@ pub struct McapConfig {
     /// File path, with `%Y %m %d %H %M %S` replaced by the UTC time the
     /// file is opened (an existing file is never overwritten).
     pub path: String,
-    /// Topic namespace (`""`: [`export::DEFAULT_NAMESPACE`]).
-    pub namespace: String,
     /// Start a new file past this size.
     pub rotate_bytes: Option<u64>,
     /// Start a new file after this long.
@@ -50,103 +54,133 @@ pub struct McapConfig {
 }
 
 impl McapConfig {
-    /// Record into `path` under the default namespace, no rotation.
+    /// Record into `path`, no rotation.
     pub fn new(path: impl Into<String>) -> McapConfig {
         McapConfig {
             path: path.into(),
-            namespace: String::new(),
             rotate_bytes: None,
             rotate_after: None,
         }
     }
 }
 
-struct CameraChannels {
-    image: ChannelId,
-    info: ChannelId,
+/// The ROS 2 outputs of the pipeline.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RosOutputConfig {
+    /// Topic namespace of every ROS output (`""`:
+    /// [`export::DEFAULT_NAMESPACE`]).
+    pub namespace: String,
+    /// Record as MCAP.
+    pub mcap: Option<McapConfig>,
+    /// Serve live over the Foxglove WebSocket protocol on this address.
+    pub foxglove: Option<SocketAddr>,
 }
 
-/// Encodes each fused frame's topics into a running recording.
-pub(super) struct McapOutput {
-    /// `None` once finished.
-    recording: Option<Recording>,
+impl RosOutputConfig {
+    /// Whether any ROS output is configured.
+    pub fn any(&self) -> bool {
+        self.mcap.is_some() || self.foxglove.is_some()
+    }
+}
+
+/// Index of a topic in the table both sinks registered.
+#[derive(Clone, Copy)]
+struct Topic(usize);
+
+struct CameraTopics {
+    image: Topic,
+    info: Topic,
+}
+
+/// The table of topics: (name, type, schema), in registration order.
+struct TopicTable {
+    defs: Vec<(String, &'static str, String)>,
+}
+
+impl TopicTable {
+    fn add(&mut self, name: &str, type_name: &'static str, schema: String) -> Topic {
+        self.defs.push((name.to_owned(), type_name, schema));
+        Topic(self.defs.len() - 1)
+    }
+}
+
+/// The recording, with its channel of every topic.
+struct McapSink {
+    recording: Recording,
+    channels: Vec<mcap_record::ChannelId>,
+    reported_error: bool,
+}
+
+/// The live server, with its channel of every topic.
+struct LiveSink {
+    server: Server,
+    channels: Vec<foxglove_live::ChannelId>,
+}
+
+/// Encodes each fused frame's topics for the sinks.
+pub(super) struct RosOutput {
+    mcap: Option<McapSink>,
+    /// The recording was configured but could not start: what it would
+    /// have taken is counted as dropped.
+    mcap_failed: bool,
+    live: Option<LiveSink>,
     utc: UtcMapping,
     rig: Rig,
     names: Vec<String>,
-    points: ChannelId,
-    points_colored: ChannelId,
-    sync: ChannelId,
-    tf_static: ChannelId,
-    cameras: Vec<CameraChannels>,
+    points: Topic,
+    points_colored: Topic,
+    sync: Topic,
+    tf_static: Topic,
+    cameras: Vec<CameraTopics>,
     /// Scan time of the last camera_info and tf_static.
     static_at_ns: Option<u64>,
     velodyne: Vec<ros2_msgs::point_cloud::VelodynePoint>,
     colored: Vec<ros2_msgs::point_cloud::ColoredPoint>,
     jpeg: Vec<u8>,
     stats: Arc<PipelineStats>,
-    reported_error: bool,
 }
 
 /// How often camera_info and tf_static are repeated, in scan time.
 const STATIC_EVERY_NS: u64 = 1_000_000_000;
 
-impl McapOutput {
-    /// Opens the first file and starts the writer thread. If the file
-    /// cannot be opened, the error is logged and the output only counts
-    /// what it could not record.
+impl RosOutput {
+    /// Starts the configured sinks. One that cannot start is logged and
+    /// left out; the pipeline runs all the same.
     pub fn start(
-        config: &McapConfig,
+        config: &RosOutputConfig,
         rig: &Rig,
         utc: UtcMapping,
         stats: Arc<PipelineStats>,
-    ) -> McapOutput {
+    ) -> RosOutput {
         let topics = Topics::new(&config.namespace, rig);
-        // JPEG does not compress (zstd: 96 % for +3.7 ms a frame, measured
-        // in mcap-record): chunks are stored as they are.
-        let mut rec = Recorder::new(config.path.clone()).compression(Compression::None);
-        if let Some(b) = config.rotate_bytes {
-            rec = rec.rotate_size(b);
-        }
-        if let Some(d) = config.rotate_after {
-            rec = rec.rotate_duration(d);
-        }
+        let mut table = TopicTable { defs: Vec::new() };
         let cloud_schema = PointCloud2::schema();
-        let points = rec.add_channel(&topics.points, PointCloud2::TYPE_NAME, &cloud_schema);
-        let points_colored = rec.add_channel(
-            &topics.points_colored,
-            PointCloud2::TYPE_NAME,
-            &cloud_schema,
-        );
-        let sync = rec.add_channel(&topics.sync, SyncStatus::TYPE_NAME, &SyncStatus::schema());
-        let tf_static = rec.add_channel(
-            &topics.tf_static,
-            TFMessage::TYPE_NAME,
-            &TFMessage::schema(),
-        );
-        let image_schema = CompressedImage::schema();
-        let info_schema = CameraInfo::schema();
+        let points = table.add(&topics.points, PointCloud2::TYPE_NAME, cloud_schema.clone());
+        let points_colored =
+            table.add(&topics.points_colored, PointCloud2::TYPE_NAME, cloud_schema);
+        let sync = table.add(&topics.sync, SyncStatus::TYPE_NAME, SyncStatus::schema());
+        let tf_static = table.add(&topics.tf_static, TFMessage::TYPE_NAME, TFMessage::schema());
         let cameras = topics
             .cameras
             .iter()
-            .map(|c| CameraChannels {
-                image: rec.add_channel(&c.fused_image, CompressedImage::TYPE_NAME, &image_schema),
-                info: rec.add_channel(&c.camera_info, CameraInfo::TYPE_NAME, &info_schema),
+            .map(|c| CameraTopics {
+                image: table.add(
+                    &c.fused_image,
+                    CompressedImage::TYPE_NAME,
+                    CompressedImage::schema(),
+                ),
+                info: table.add(&c.camera_info, CameraInfo::TYPE_NAME, CameraInfo::schema()),
             })
             .collect();
-        rec.add_metadata("hydraview", metadata(rig, &topics, utc));
-        let recording = match rec.start() {
-            Ok(r) => Some(r),
-            Err(source) => {
-                tracing::error!(
-                    "MCAP recording {}: {}: not recording; publishing goes on",
-                    config.path,
-                    error_chain(&source)
-                );
-                None
-            }
-        };
-        McapOutput {
-            recording,
+        let mcap = config
+            .mcap
+            .as_ref()
+            .and_then(|m| start_mcap(m, &table, metadata(rig, &topics, utc)));
+        let live = config.foxglove.and_then(|addr| start_live(addr, &table));
+        RosOutput {
+            mcap_failed: config.mcap.is_some() && mcap.is_none(),
+            mcap,
+            live,
             utc,
             rig: rig.clone(),
             names: rig.cameras.iter().map(|c| c.name.clone()).collect(),
@@ -160,33 +194,56 @@ impl McapOutput {
             colored: Vec::new(),
             jpeg: Vec::new(),
             stats,
-            reported_error: false,
         }
     }
 
-    fn log(&mut self, channel: ChannelId, stamp_utc_ns: u64, data: Vec<u8>) {
-        let Some(recording) = &self.recording else {
+    /// Whether some sink takes `topic` now (no encoding otherwise).
+    fn wanted(&self, topic: Topic) -> bool {
+        self.mcap.is_some()
+            || self.mcap_failed
+            || self.live.as_ref().is_some_and(|l| {
+                l.channels
+                    .get(topic.0)
+                    .is_some_and(|&c| l.server.has_subscribers(c))
+            })
+    }
+
+    fn send(&mut self, topic: Topic, stamp_utc_ns: u64, data: Vec<u8>) {
+        if let Some(live) = &self.live {
+            if let Some(&c) = live.channels.get(topic.0) {
+                live.server.publish(c, stamp_utc_ns, &data);
+            }
+        }
+        if self.mcap_failed {
             self.stats.bump(Counter::mcap_dropped);
+        }
+        let Some(mcap) = self.mcap.as_mut() else {
             return;
         };
-        if recording.try_log(channel, stamp_utc_ns, stamp_utc_ns, data) {
+        let Some(&channel) = mcap.channels.get(topic.0) else {
+            return;
+        };
+        if mcap
+            .recording
+            .try_log(channel, stamp_utc_ns, stamp_utc_ns, data)
+        {
             self.stats.bump(Counter::mcap_messages);
-        } else {
-            self.stats.bump(Counter::mcap_dropped);
-            if !self.reported_error {
-                if let Some(e) = recording.stats().last_error {
-                    // The writer thread logged the cause; say once here
-                    // what it means for the daemon.
-                    tracing::error!(
-                        "MCAP recording stopped ({e}); publishing goes on, messages are counted as dropped"
-                    );
-                    self.reported_error = true;
-                }
+            return;
+        }
+        self.stats.bump(Counter::mcap_dropped);
+        if !mcap.reported_error {
+            if let Some(e) = mcap.recording.stats().last_error {
+                // The writer thread logged the cause; say once here what it
+                // means for the daemon.
+                tracing::error!(
+                    "MCAP recording stopped ({e}); publishing goes on, messages are counted as dropped"
+                );
+                mcap.reported_error = true;
             }
         }
     }
 
-    /// Records one fused frame: its scan, colored cloud (per camera), the
+    /// Sends one fused frame: its scan, colored cloud (per camera), the
     /// chosen JPEGs as captured, and its sync decisions.
     pub fn on_fused<'a>(
         &mut self,
@@ -201,51 +258,61 @@ impl McapOutput {
             .is_none_or(|t| scan.start_ns.saturating_sub(t) >= STATIC_EVERY_NS)
         {
             self.static_at_ns = Some(scan.start_ns);
-            let tf = export::tf_static(&self.rig, scan_utc).to_cdr();
-            self.log(self.tf_static, scan_utc, tf);
+            if self.wanted(self.tf_static) {
+                let tf = export::tf_static(&self.rig, scan_utc).to_cdr();
+                self.send(self.tf_static, scan_utc, tf);
+            }
             for i in 0..self.cameras.len() {
-                let info = self
-                    .rig
-                    .cameras
-                    .get(i)
-                    .map(|c| export::camera_info(c, scan_utc).to_cdr());
-                if let Some(info) = info {
-                    self.log(self.cameras[i].info, scan_utc, info);
+                let topic = self.cameras[i].info;
+                if !self.wanted(topic) {
+                    continue;
+                }
+                if let Some(c) = self.rig.cameras.get(i) {
+                    let info = export::camera_info(c, scan_utc).to_cdr();
+                    self.send(topic, scan_utc, info);
                 }
             }
         }
 
-        let mut buf = Vec::new();
-        export::velodyne_points(&scan.points, scan.start_ns, &mut self.velodyne);
-        encode_velodyne_cloud(
-            &Header::new(scan_utc, LIDAR_FRAME),
-            &self.velodyne,
-            &mut buf,
-        );
-        self.log(self.points, scan_utc, buf);
-
-        self.colored.clear();
-        let mut colored = std::mem::take(&mut self.colored);
-        for c in clouds {
-            let mut part = Vec::new();
-            export::colored_points(c, &mut part);
-            colored.extend_from_slice(&part);
+        if self.wanted(self.points) {
+            let mut buf = Vec::new();
+            export::velodyne_points(&scan.points, scan.start_ns, &mut self.velodyne);
+            encode_velodyne_cloud(
+                &Header::new(scan_utc, LIDAR_FRAME),
+                &self.velodyne,
+                &mut buf,
+            );
+            self.send(self.points, scan_utc, buf);
         }
-        let mut buf = Vec::new();
-        encode_colored_cloud(&Header::new(scan_utc, LIDAR_FRAME), &colored, &mut buf);
-        self.colored = colored;
-        self.log(self.points_colored, scan_utc, buf);
+
+        if self.wanted(self.points_colored) {
+            let mut colored = std::mem::take(&mut self.colored);
+            colored.clear();
+            let mut part = Vec::new();
+            for c in clouds {
+                export::colored_points(c, &mut part);
+                colored.extend_from_slice(&part);
+            }
+            let mut buf = Vec::new();
+            encode_colored_cloud(&Header::new(scan_utc, LIDAR_FRAME), &colored, &mut buf);
+            self.colored = colored;
+            self.send(self.points_colored, scan_utc, buf);
+        }
 
         for d in decisions {
-            let (Some(frame), Some(ctx), Some(ch)) =
-                (d.frame, cameras.get(d.camera), self.cameras.get(d.camera))
-            else {
+            let (Some(frame), Some(ctx), Some(topic)) = (
+                d.frame,
+                cameras.get(d.camera),
+                self.cameras.get(d.camera).map(|c| c.image),
+            ) else {
                 continue;
             };
-            let image = ch.image;
+            if !self.wanted(topic) {
+                continue;
+            }
             if ctx.ring.copy_frame(frame.seq, &mut self.jpeg).is_none() {
-                // Overwritten in the ring since the decision: nothing to
-                // record as captured.
+                // Overwritten in the ring since the decision: nothing left
+                // to send as captured.
                 self.stats.bump(Counter::mcap_dropped);
                 continue;
             }
@@ -257,43 +324,107 @@ impl McapOutput {
                 data: &self.jpeg,
             }
             .to_cdr();
-            self.log(image, stamp, msg);
+            self.send(topic, stamp, msg);
         }
 
-        let sync = export::sync_status(
-            scan.seq,
-            scan.start_ns,
-            scan.end_ns,
-            decisions,
-            &self.names,
-            scan_utc,
-        )
-        .to_cdr();
-        self.log(self.sync, scan_utc, sync);
-    }
-
-    /// Closes the file with its summary and says what was recorded.
-    fn finish(&mut self) {
-        let Some(recording) = self.recording.take() else {
-            return;
-        };
-        match recording.finish() {
-            Ok(s) => tracing::info!(
-                "MCAP recording: {} messages in {} file(s), {} dropped, {} bytes",
-                s.messages_written,
-                s.files_opened,
-                s.messages_dropped,
-                s.bytes_written
-            ),
-            Err(e) => tracing::error!("MCAP recording did not close cleanly: {e}"),
+        if self.wanted(self.sync) {
+            let sync = export::sync_status(
+                scan.seq,
+                scan.start_ns,
+                scan.end_ns,
+                decisions,
+                &self.names,
+                scan_utc,
+            )
+            .to_cdr();
+            self.send(self.sync, scan_utc, sync);
         }
     }
 }
 
-impl Drop for McapOutput {
+impl Drop for RosOutput {
     fn drop(&mut self) {
-        self.finish();
+        if let Some(live) = self.live.take() {
+            let s = live.server.stats();
+            tracing::info!(
+                "Foxglove live server: {} messages sent, {} replaced by newer ones for slow clients",
+                s.messages_sent,
+                s.messages_dropped
+            );
+            live.server.shutdown();
+        }
+        if let Some(mcap) = self.mcap.take() {
+            match mcap.recording.finish() {
+                Ok(s) => tracing::info!(
+                    "MCAP recording: {} messages in {} file(s), {} dropped, {} bytes",
+                    s.messages_written,
+                    s.files_opened,
+                    s.messages_dropped,
+                    s.bytes_written
+                ),
+                Err(e) => tracing::error!("MCAP recording did not close cleanly: {e}"),
+            }
+        }
     }
+}
+
+fn start_mcap(
+    config: &McapConfig,
+    table: &TopicTable,
+    metadata: BTreeMap<String, String>,
+) -> Option<McapSink> {
+    // JPEG does not compress (zstd: 96 % for +3.7 ms a frame, measured in
+    // mcap-record): chunks are stored as they are.
+    let mut rec = Recorder::new(config.path.clone()).compression(Compression::None);
+    if let Some(b) = config.rotate_bytes {
+        rec = rec.rotate_size(b);
+    }
+    if let Some(d) = config.rotate_after {
+        rec = rec.rotate_duration(d);
+    }
+    let channels = table
+        .defs
+        .iter()
+        .map(|(name, ty, schema)| rec.add_channel(name, ty, schema))
+        .collect();
+    rec.add_metadata("hydraview", metadata);
+    match rec.start() {
+        Ok(recording) => Some(McapSink {
+            recording,
+            channels,
+            reported_error: false,
+        }),
+        Err(e) => {
+            tracing::error!(
+                "MCAP recording {}: {}: not recording; publishing goes on",
+                config.path,
+                error_chain(&e)
+            );
+            None
+        }
+    }
+}
+
+fn start_live(addr: SocketAddr, table: &TopicTable) -> Option<LiveSink> {
+    let server = match Server::builder().bind(addr).name("hydraview").start() {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!(
+                "Foxglove live server: {}: not serving; publishing goes on",
+                error_chain(&e)
+            );
+            return None;
+        }
+    };
+    tracing::info!("Foxglove live server on ws://{}", server.local_addr());
+    let channels = table
+        .defs
+        .iter()
+        .map(|(name, ty, schema)| {
+            server.add_channel(Channel::ros2(name.clone(), *ty, schema.clone()))
+        })
+        .collect();
+    Some(LiveSink { server, channels })
 }
 
 /// `error: cause: cause…`, the whole source chain on one log line.
