@@ -72,12 +72,13 @@ fn a_fast_replay_records_every_topic_for_mcap_and_rosbags() {
     let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
     let wall_end = wall_ns();
     let c = &summary.counters;
+    let camera_frames: u64 = summary.camera_frames.iter().sum();
     assert!(c.published > 10, "only {} fused frames", c.published);
     assert_eq!(c.mcap_dropped, 0, "a fast replay drops nothing");
     // Per fused frame: two clouds, six images, one sync record; plus the
-    // camera info and TF written at the start.
+    // camera info and TF written at the start, and the raw inputs.
     assert!(
-        c.mcap_messages >= 9 * c.published + 7,
+        c.mcap_messages >= 9 * c.published + 7 + camera_frames,
         "{} messages for {} frames",
         c.mcap_messages,
         c.published
@@ -98,6 +99,8 @@ fn a_fast_replay_records_every_topic_for_mcap_and_rosbags() {
         .args(["--frames", &c.published.to_string()])
         .args(["--wall-start", &wall_start.to_string()])
         .args(["--wall-end", &wall_end.to_string()])
+        .args(["--packets", &c.packets.to_string()])
+        .args(["--camera-frames", &camera_frames.to_string()])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);

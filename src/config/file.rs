@@ -98,6 +98,7 @@ struct RecordSection {
     namespace: Option<String>,
     rotate_mb: Option<f64>,
     rotate_s: Option<f64>,
+    raw_inputs: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -219,6 +220,7 @@ impl RecordSection {
         let Some(path) = self.mcap.as_deref() else {
             for (key, set) in [
                 ("record.rotate_mb", self.rotate_mb.is_some()),
+                ("record.raw_inputs", self.raw_inputs.is_some()),
                 ("record.rotate_s", self.rotate_s.is_some()),
             ] {
                 if set {
@@ -232,6 +234,7 @@ impl RecordSection {
         }
         let resolved = ctx.resolve(path);
         let mut m = McapConfig::new(resolved.to_string_lossy().into_owned());
+        m.raw_inputs = self.raw_inputs.unwrap_or(true);
         if let Some(mb) = self.rotate_mb {
             if !(mb.is_finite() && (1.0..=1_048_576.0).contains(&mb)) {
                 return Err(ctx.err(

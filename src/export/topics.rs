@@ -16,6 +16,8 @@ pub struct CameraTopics {
     pub fused_depth: String,
     /// `<ns>/<camera>/camera_info`.
     pub camera_info: String,
+    /// `<ns>/<camera>/image_raw/compressed`: every captured frame.
+    pub raw_image: String,
 }
 
 /// Every topic HydraView publishes under one namespace.
@@ -29,6 +31,9 @@ pub struct Topics {
     pub points_colored: String,
     /// `<ns>/sync`: the synchronization decisions of each fused frame.
     pub sync: String,
+    /// `<ns>/velodyne_packets`: the raw packets, one VelodyneScan per
+    /// revolution.
+    pub velodyne_packets: String,
     /// `/tf_static` (global, as ROS 2 tools expect).
     pub tf_static: String,
     /// Per rig camera, clockwise from the front.
@@ -56,12 +61,14 @@ impl Topics {
                 fused_image: format!("{ns}/fused/{}/image/compressed", c.name),
                 fused_depth: format!("{ns}/fused/{}/depth", c.name),
                 camera_info: format!("{ns}/{}/camera_info", c.name),
+                raw_image: format!("{ns}/{}/image_raw/compressed", c.name),
             })
             .collect();
         Topics {
             points: format!("{ns}/points"),
             points_colored: format!("{ns}/points_colored"),
             sync: format!("{ns}/sync"),
+            velodyne_packets: format!("{ns}/velodyne_packets"),
             tf_static: "/tf_static".to_owned(),
             namespace: ns,
             cameras,

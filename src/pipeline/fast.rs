@@ -27,6 +27,7 @@ use super::accounting::{LidarCounters, LidarSlot};
 use super::channels::{bounded, Overflow};
 use super::clocked::ClockedStage;
 use super::fuse_stage::{FuseJob, FuseSetup, FuseStage};
+use super::ros_output::{RawInputs, RosOutput};
 use super::runner::{open_transport, Running};
 use super::sources::{self, FrameMsg, ReplayClock};
 use super::stats::{Counter, PipelineStats};
@@ -68,6 +69,8 @@ struct FastReplay {
     stop: Arc<AtomicBool>,
     last_packet_ns: Arc<AtomicU64>,
     counters: LidarSlot,
+    /// The raw-input recorder, if the inputs are recorded.
+    raw: Option<RawInputs>,
 }
 
 /// The stages after the synchronizer: the views (which fuse the scans
@@ -183,7 +186,9 @@ pub(super) fn start(
         Counter::jobs_dropped,
     );
     let sync = SyncStage::for_pipeline(&config, job_tx, stats.clone())?;
-    let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone());
+    let ros = RosOutput::for_pipeline(&config, &stats);
+    let raw = ros.as_ref().and_then(RosOutput::raw_inputs);
+    let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone(), ros);
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let counters = LidarSlot::default();
     let replay = FastReplay {
@@ -196,6 +201,7 @@ pub(super) fn start(
         stop,
         last_packet_ns: last_packet_ns.clone(),
         counters: counters.clone(),
+        raw,
     };
     let (sync_config, delay_ns) = (config.sync, config.lidar_delay_ns);
     let (done_tx, done) = tokio::sync::oneshot::channel();
@@ -281,6 +287,9 @@ impl FastReplay {
                 Next::Packet => {
                     self.stats.bump(Counter::packets);
                     self.last_packet_ns.store(monotonic_ns(), Ordering::Relaxed);
+                    if let Some(raw) = self.raw.as_mut() {
+                        raw.packet(now, self.packets.payload());
+                    }
                     if self.stream.push(self.packets.payload(), now).is_err() {
                         self.stats.bump(Counter::bad_packets);
                     }
@@ -302,6 +311,9 @@ impl FastReplay {
                     seqs[c] += 1;
                     let meta = camera::FrameMeta { seq, ..frame.meta };
                     let time_ns = self.clock.map(meta.time_ns);
+                    if let Some(raw) = &self.raw {
+                        raw.frame(c, time_ns, time_ns, &bytes);
+                    }
                     cam.ring.push(meta, &bytes);
                     self.stats.camera_frame(c);
                     let msg = FrameMsg {

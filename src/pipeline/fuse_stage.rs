@@ -189,15 +189,8 @@ impl FuseSetup {
         rings: &[Arc<FrameRing>],
         stats: Arc<PipelineStats>,
         events: Option<EventSender>,
+        ros: Option<RosOutput>,
     ) -> FuseSetup {
-        let ros = config.ros.any().then(|| {
-            RosOutput::start(
-                &config.ros,
-                &config.rig,
-                super::ros_output::measure_utc(),
-                stats.clone(),
-            )
-        });
         FuseSetup {
             cameras: CameraCtx::for_rig(&config.rig, rings),
             workers: config.worker_count(),

@@ -17,6 +17,7 @@ use camera::{FrameMeta, RecordingWriter};
 use crossbeam_channel::Receiver;
 use velodyne::pcap::PcapWriter;
 
+use super::ros_output::RawInputs;
 use crate::rig::{PixelFormat, Rig};
 
 /// Why recording could not start.
@@ -44,7 +45,11 @@ pub(super) enum RecordItem {
     /// A camera frame as captured.
     Frame {
         camera: usize,
+        /// As captured (a replay's recording clock).
         meta: FrameMeta,
+        /// Exposure midpoint and arrival on the pipeline's clock.
+        time_ns: u64,
+        arrival_ns: u64,
         bytes: Vec<u8>,
     },
 }
@@ -54,6 +59,8 @@ pub(super) struct Recorder {
     pcap: PcapWriter<BufWriter<File>>,
     cameras: Vec<RecordingWriter>,
     dir: PathBuf,
+    pcap_failed: bool,
+    frame_failed: bool,
 }
 
 impl Recorder {
@@ -83,14 +90,16 @@ impl Recorder {
             pcap,
             cameras,
             dir: dir.to_path_buf(),
+            pcap_failed: false,
+            frame_failed: false,
         })
     }
 
-    /// Writes items until every sender is gone, then flushes. A failing
-    /// write is logged once per kind and the recording goes on.
-    pub fn run(mut self, items: Receiver<RecordItem>) {
-        let (mut pcap_failed, mut frame_failed) = (false, false);
-        for item in items {
+    /// Writes one item. A failing write is logged once per kind and the
+    /// recording goes on.
+    fn write(&mut self, item: &RecordItem) {
+        let (pcap_failed, frame_failed) = (&mut self.pcap_failed, &mut self.frame_failed);
+        {
             match item {
                 RecordItem::Packet {
                     ts_ns,
@@ -98,10 +107,10 @@ impl Recorder {
                     dst,
                     payload,
                 } => {
-                    if let Err(e) = self.pcap.write_udp(ts_ns, src, dst, &payload) {
-                        if !pcap_failed {
+                    if let Err(e) = self.pcap.write_udp(*ts_ns, *src, *dst, payload) {
+                        if !*pcap_failed {
                             tracing::warn!("recording {}/lidar.pcap: {e}", self.dir.display());
-                            pcap_failed = true;
+                            *pcap_failed = true;
                         }
                     }
                 }
@@ -109,21 +118,54 @@ impl Recorder {
                     camera,
                     meta,
                     bytes,
+                    ..
                 } => {
-                    let Some(w) = self.cameras.get_mut(camera) else {
-                        continue;
+                    let Some(w) = self.cameras.get_mut(*camera) else {
+                        return;
                     };
-                    if let Err(e) = w.write(&meta, &bytes) {
-                        if !frame_failed {
+                    if let Err(e) = w.write(meta, bytes) {
+                        if !*frame_failed {
                             tracing::warn!("recording camera {camera}: {e}");
-                            frame_failed = true;
+                            *frame_failed = true;
                         }
                     }
                 }
             }
         }
+    }
+
+    fn finish(&mut self) {
         if let Err(e) = self.pcap.flush() {
             tracing::warn!("recording {}/lidar.pcap: flush: {e}", self.dir.display());
         }
+    }
+}
+
+/// The recorder thread: writes every item to the directory recording and
+/// the MCAP raw-input topics (whichever are on) until every sender is gone.
+pub(super) fn run(
+    mut dir: Option<Recorder>,
+    mut raw: Option<RawInputs>,
+    items: Receiver<RecordItem>,
+) {
+    for item in items {
+        if let Some(d) = dir.as_mut() {
+            d.write(&item);
+        }
+        if let Some(r) = raw.as_mut() {
+            match &item {
+                RecordItem::Packet { ts_ns, payload, .. } => r.packet(*ts_ns, payload),
+                RecordItem::Frame {
+                    camera,
+                    time_ns,
+                    arrival_ns,
+                    bytes,
+                    ..
+                } => r.frame(*camera, *time_ns, *arrival_ns, bytes),
+            }
+        }
+    }
+    if let Some(d) = dir.as_mut() {
+        d.finish();
     }
 }

@@ -29,8 +29,9 @@ use mcap_record::{Compression, Recorder, Recording};
 use ros2_msgs::hydraview_msgs::SyncStatus;
 use ros2_msgs::point_cloud::{encode_colored_cloud, encode_velodyne_cloud};
 use ros2_msgs::sensor_msgs::{CameraInfo, CompressedImage, PointCloud2};
-use ros2_msgs::std_msgs::Header;
+use ros2_msgs::std_msgs::{Header, Time};
 use ros2_msgs::tf2_msgs::TFMessage;
+use ros2_msgs::velodyne_msgs::{VelodynePacket, VelodyneScan, VELODYNE_PACKET_SIZE};
 use ros2_msgs::{CdrEncode, RosMessage};
 use velodyne::scan::Scan;
 
@@ -51,6 +52,11 @@ pub struct McapConfig {
     pub rotate_bytes: Option<u64>,
     /// Start a new file after this long.
     pub rotate_after: Option<Duration>,
+    /// Also record the raw inputs: every LiDAR packet (a
+    /// `velodyne_msgs/msg/VelodyneScan` per revolution, as the ROS velodyne
+    /// driver records them) and every captured frame
+    /// (`<ns>/<camera>/image_raw/compressed`).
+    pub raw_inputs: bool,
 }
 
 impl McapConfig {
@@ -60,6 +66,7 @@ impl McapConfig {
             path: path.into(),
             rotate_bytes: None,
             rotate_after: None,
+            raw_inputs: true,
         }
     }
 }
@@ -106,9 +113,18 @@ impl TopicTable {
 
 /// The recording, with its channel of every topic.
 struct McapSink {
-    recording: Recording,
+    recording: Arc<Recording>,
     channels: Vec<mcap_record::ChannelId>,
     reported_error: bool,
+    /// The raw-input topics, if recorded.
+    raw: Option<RawTopics>,
+}
+
+/// The raw-input topics of a recording.
+#[derive(Clone)]
+struct RawTopics {
+    packets: mcap_record::ChannelId,
+    images: Vec<mcap_record::ChannelId>,
 }
 
 /// The live server, with its channel of every topic.
@@ -144,6 +160,17 @@ pub(super) struct RosOutput {
 const STATIC_EVERY_NS: u64 = 1_000_000_000;
 
 impl RosOutput {
+    /// The outputs `config` asks for, started, if any.
+    pub fn for_pipeline(
+        config: &super::PipelineConfig,
+        stats: &Arc<PipelineStats>,
+    ) -> Option<RosOutput> {
+        config
+            .ros
+            .any()
+            .then(|| RosOutput::start(&config.ros, &config.rig, measure_utc(), stats.clone()))
+    }
+
     /// Starts the configured sinks. One that cannot start is logged and
     /// left out; the pipeline runs all the same.
     pub fn start(
@@ -175,7 +202,7 @@ impl RosOutput {
         let mcap = config
             .mcap
             .as_ref()
-            .and_then(|m| start_mcap(m, &table, metadata(rig, &topics, utc)));
+            .and_then(|m| start_mcap(m, &table, &topics, metadata(rig, &topics, utc)));
         let live = config.foxglove.and_then(|addr| start_live(addr, &table));
         RosOutput {
             mcap_failed: config.mcap.is_some() && mcap.is_none(),
@@ -195,6 +222,22 @@ impl RosOutput {
             jpeg: Vec::new(),
             stats,
         }
+    }
+
+    /// The recorder of the raw inputs, if they are recorded: handed to the
+    /// threads that see the packets and the frames.
+    pub fn raw_inputs(&self) -> Option<RawInputs> {
+        let mcap = self.mcap.as_ref()?;
+        let topics = mcap.raw.clone()?;
+        Some(RawInputs {
+            recording: Some(mcap.recording.clone()),
+            topics,
+            names: self.names.clone(),
+            utc: self.utc,
+            stats: self.stats.clone(),
+            scan: Vec::new(),
+            last_azimuth: None,
+        })
     }
 
     /// Whether some sink takes `topic` now (no encoding otherwise).
@@ -354,15 +397,11 @@ impl Drop for RosOutput {
             live.server.shutdown();
         }
         if let Some(mcap) = self.mcap.take() {
-            match mcap.recording.finish() {
-                Ok(s) => tracing::info!(
-                    "MCAP recording: {} messages in {} file(s), {} dropped, {} bytes",
-                    s.messages_written,
-                    s.files_opened,
-                    s.messages_dropped,
-                    s.bytes_written
-                ),
-                Err(e) => tracing::error!("MCAP recording did not close cleanly: {e}"),
+            // The raw-input recorder may still hold the recording; the last
+            // one to let go closes the file (with its summary).
+            match Arc::try_unwrap(mcap.recording) {
+                Ok(recording) => log_finish(recording),
+                Err(_) => {}
             }
         }
     }
@@ -371,6 +410,7 @@ impl Drop for RosOutput {
 fn start_mcap(
     config: &McapConfig,
     table: &TopicTable,
+    topics: &Topics,
     metadata: BTreeMap<String, String>,
 ) -> Option<McapSink> {
     // JPEG does not compress (zstd: 96 % for +3.7 ms a frame, measured in
@@ -387,12 +427,31 @@ fn start_mcap(
         .iter()
         .map(|(name, ty, schema)| rec.add_channel(name, ty, schema))
         .collect();
+    let raw = config.raw_inputs.then(|| RawTopics {
+        packets: rec.add_channel(
+            &topics.velodyne_packets,
+            VelodyneScan::TYPE_NAME,
+            &VelodyneScan::schema(),
+        ),
+        images: topics
+            .cameras
+            .iter()
+            .map(|c| {
+                rec.add_channel(
+                    &c.raw_image,
+                    CompressedImage::TYPE_NAME,
+                    &CompressedImage::schema(),
+                )
+            })
+            .collect(),
+    });
     rec.add_metadata("hydraview", metadata);
     match rec.start() {
         Ok(recording) => Some(McapSink {
-            recording,
+            recording: Arc::new(recording),
             channels,
             reported_error: false,
+            raw,
         }),
         Err(e) => {
             tracing::error!(
@@ -425,6 +484,120 @@ fn start_live(addr: SocketAddr, table: &TopicTable) -> Option<LiveSink> {
         })
         .collect();
     Some(LiveSink { server, channels })
+}
+
+fn log_finish(recording: Recording) {
+    match recording.finish() {
+        Ok(s) => tracing::info!(
+            "MCAP recording: {} messages in {} file(s), {} dropped, {} bytes",
+            s.messages_written,
+            s.files_opened,
+            s.messages_dropped,
+            s.bytes_written
+        ),
+        Err(e) => tracing::error!("MCAP recording did not close cleanly: {e}"),
+    }
+}
+
+/// The most packets one `VelodyneScan` holds: a revolution of the densest
+/// model (HDL-32E at 300 rpm: 3620) with margin, so that a stream whose
+/// azimuth never wraps still comes out in bounded messages.
+const MAX_SCAN_PACKETS: usize = 4096;
+
+/// Records the raw inputs as they arrive: LiDAR packets grouped into one
+/// `VelodyneScan` per revolution (a new one where the packets' azimuth
+/// wraps), camera frames as captured. Owned by the thread that sees them
+/// (the recorder thread in real time, the replay thread when fast).
+pub(super) struct RawInputs {
+    /// `None` once dropped.
+    recording: Option<Arc<Recording>>,
+    topics: RawTopics,
+    names: Vec<String>,
+    utc: UtcMapping,
+    stats: Arc<PipelineStats>,
+    /// The revolution so far: arrival (monotonic ns) and packet.
+    scan: Vec<(u64, [u8; VELODYNE_PACKET_SIZE])>,
+    last_azimuth: Option<u16>,
+}
+
+impl RawInputs {
+    fn log(&self, channel: mcap_record::ChannelId, log_ns: u64, stamp_ns: u64, data: Vec<u8>) {
+        let Some(rec) = &self.recording else {
+            return;
+        };
+        if rec.try_log(channel, log_ns, stamp_ns, data) {
+            self.stats.bump(Counter::mcap_messages);
+        } else {
+            self.stats.bump(Counter::mcap_dropped);
+        }
+    }
+
+    /// A data packet that arrived at `arrival_ns` (monotonic). Other
+    /// datagrams (position packets) are not recorded.
+    pub fn packet(&mut self, arrival_ns: u64, payload: &[u8]) {
+        let Ok(data) = <[u8; VELODYNE_PACKET_SIZE]>::try_from(payload) else {
+            return;
+        };
+        // The first firing block's azimuth, hundredths of a degree.
+        let azimuth = u16::from_le_bytes([data[2], data[3]]);
+        let wrapped = self
+            .last_azimuth
+            .is_some_and(|last| u32::from(azimuth) + 18_000 < u32::from(last));
+        if wrapped || self.scan.len() >= MAX_SCAN_PACKETS {
+            self.flush_scan();
+        }
+        self.last_azimuth = Some(azimuth);
+        self.scan.push((arrival_ns, data));
+    }
+
+    /// A captured frame: its exposure midpoint and arrival (monotonic ns)
+    /// and its bytes as the camera delivered them.
+    pub fn frame(&self, camera: usize, time_ns: u64, arrival_ns: u64, jpeg: &[u8]) {
+        let Some(&channel) = self.topics.images.get(camera) else {
+            return;
+        };
+        let stamp = self.utc.utc_ns(time_ns);
+        let msg = CompressedImage {
+            header: Header::new(stamp, self.names.get(camera).cloned().unwrap_or_default()),
+            format: "jpeg".into(),
+            data: jpeg,
+        }
+        .to_cdr();
+        self.log(channel, self.utc.utc_ns(arrival_ns), stamp, msg);
+    }
+
+    fn flush_scan(&mut self) {
+        let Some(&(first, _)) = self.scan.first() else {
+            return;
+        };
+        let stamp = self.utc.utc_ns(first);
+        let packets: Vec<VelodynePacket<'_>> = self
+            .scan
+            .iter()
+            .map(|(t, data)| VelodynePacket {
+                stamp: Time::from_nanos(self.utc.utc_ns(*t)),
+                data,
+            })
+            .collect();
+        let msg = VelodyneScan {
+            header: Header::new(stamp, LIDAR_FRAME),
+            packets: &packets,
+        }
+        .to_cdr();
+        self.scan.clear();
+        self.log(self.topics.packets, stamp, stamp, msg);
+    }
+}
+
+impl Drop for RawInputs {
+    fn drop(&mut self) {
+        self.flush_scan();
+        if let Some(rec) = self.recording.take() {
+            if let Ok(recording) = Arc::try_unwrap(rec) {
+                log_finish(recording);
+            }
+        }
+    }
 }
 
 /// `error: cause: cause…`, the whole source chain on one log line.

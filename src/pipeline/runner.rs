@@ -17,6 +17,7 @@ use velodyne::udp::monotonic_ns;
 use super::channels::{bounded, DropSender, Overflow};
 use super::fuse_stage::{FuseParts, FusePublishers, FuseSetup};
 use super::record::{RecordItem, Recorder};
+use super::ros_output::RosOutput;
 use super::sources::{self, CameraInput, CameraOpener, FrameMsg, LidarThread, ReplayClock};
 use super::stats::{Counter, PipelineStats, Stage};
 use super::sync_stage::SyncStage;
@@ -102,9 +103,15 @@ pub(super) async fn start(
     )?;
 
     let mut threads = Vec::new();
-    let record_tx = match &config.record {
-        Some(dir) => {
-            let recorder = Recorder::create(dir, rig)?;
+    let ros = RosOutput::for_pipeline(&config, &stats);
+    let raw = ros.as_ref().and_then(RosOutput::raw_inputs);
+    let dir_recorder = match &config.record {
+        Some(dir) => Some(Recorder::create(dir, rig)?),
+        None => None,
+    };
+    let record_tx = match (dir_recorder, raw) {
+        (None, None) => None,
+        (recorder, raw) => {
             let (tx, rx) = bounded::<RecordItem>(
                 4096,
                 Overflow::DropOldest,
@@ -113,11 +120,10 @@ pub(super) async fn start(
             );
             threads.push((
                 "hv-record",
-                sources::spawn("hv-record", move || recorder.run(rx))?,
+                sources::spawn("hv-record", move || super::record::run(recorder, raw, rx))?,
             ));
             Some(tx)
         }
-        None => None,
     };
 
     // Channels.
@@ -146,7 +152,7 @@ pub(super) async fn start(
     let (done_tx, done) = tokio::sync::oneshot::channel();
     let fuse = FuseParts {
         publishers,
-        setup: FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone()),
+        setup: FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone(), ros),
         jobs: job_rx,
         done: done_tx,
     };
@@ -318,6 +324,8 @@ fn spawn_camera(
                     if let Some(meta) = ring.copy_frame(s.seq, &mut bytes) {
                         let _ = rec.send(RecordItem::Frame {
                             camera,
+                            time_ns: sources::shift(meta.time_ns, shift_ns),
+                            arrival_ns: sources::shift(meta.arrival_ns, shift_ns),
                             meta,
                             bytes: bytes.clone(),
                         });

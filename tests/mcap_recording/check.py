@@ -7,6 +7,7 @@ Nothing here uses HydraView code: the rig is read from its TOML file with
 `tomllib`, the TF check does its own quaternion algebra.
 
 usage: check.py FILE.mcap --rig RIG.toml --frames N --wall-start NS --wall-end NS
+                [--packets N --camera-frames N]   (raw inputs recorded: how many)
        check.py FILE.mcap --partial      (a file cut short by SIGKILL)
 Prints one JSON line of figures; exits non-zero with a message on failure.
 """
@@ -106,6 +107,8 @@ def main():
     ap.add_argument("--wall-start", type=int)
     ap.add_argument("--wall-end", type=int)
     ap.add_argument("--namespace", default="/hydraview")
+    ap.add_argument("--packets", type=int)
+    ap.add_argument("--camera-frames", type=int)
     ap.add_argument("--partial", action="store_true")
     a = ap.parse_args()
     if a.partial:
@@ -148,6 +151,7 @@ def main():
     infos = {}
     tf = None
     cloud_points = []
+    raw_packets = 0
     with AnyReader([Path(a.file)]) as bag:
         for conn, _t, raw in bag.messages():
             msg = bag.deserialize(raw, conn.msgtype)
@@ -171,6 +175,11 @@ def main():
                         fail(f"last point time {t_last} s")
             elif conn.msgtype == "sensor_msgs/msg/CameraInfo":
                 infos[msg.header.frame_id] = msg
+            elif conn.msgtype == "velodyne_msgs/msg/VelodyneScan":
+                stamps_in = [p.stamp.sec * 1_000_000_000 + p.stamp.nanosec for p in msg.packets]
+                if any(len(p.data) != 1206 for p in msg.packets) or stamps_in != sorted(stamps_in):
+                    fail("a VelodyneScan packet is not 1206 bytes or its stamps go back")
+                raw_packets += len(msg.packets)
             elif conn.msgtype == "sensor_msgs/msg/CompressedImage":
                 name = conn.topic.split("/")[-3]
                 cam = next((c for c in cams if c["name"] == name), None)
@@ -193,6 +202,12 @@ def main():
 
     if len(sync_records) != a.frames:
         fail(f"{len(sync_records)} sync records, want {a.frames}")
+    if a.packets is not None and raw_packets != a.packets:
+        fail(f"{raw_packets} raw packets recorded, want {a.packets}")
+    if a.camera_frames is not None:
+        raw_frames = sum(counts[f"{ns}/{c['name']}/image_raw/compressed"] for c in cams)
+        if raw_frames != a.camera_frames:
+            fail(f"{raw_frames} raw frames recorded, want {a.camera_frames}")
     for topic in (f"{ns}/points", f"{ns}/points_colored"):
         if counts[topic] != a.frames:
             fail(f"{topic}: {counts[topic]} messages, want one per fused frame ({a.frames})")
@@ -234,6 +249,7 @@ def main():
         "images": {c["name"]: counts[f"{ns}/fused/{c['name']}/image/compressed"] for c in cams},
         "sync": len(sync_records),
         "tf_worst": worst,
+        "raw_packets": raw_packets,
         "points_per_cloud_min": min(cloud_points),
     }))
 
