@@ -399,9 +399,8 @@ impl Drop for RosOutput {
         if let Some(mcap) = self.mcap.take() {
             // The raw-input recorder may still hold the recording; the last
             // one to let go closes the file (with its summary).
-            match Arc::try_unwrap(mcap.recording) {
-                Ok(recording) => log_finish(recording),
-                Err(_) => {}
+            if let Ok(recording) = Arc::try_unwrap(mcap.recording) {
+                log_finish(recording);
             }
         }
     }
