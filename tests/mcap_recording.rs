@@ -276,3 +276,81 @@ fn a_full_disk_stops_the_recording_not_the_daemon() {
         "no recording summary:\n{stderr}"
     );
 }
+
+/// Per published scan and camera, relative to the replay's start: (scan,
+/// camera, status, chosen frame time, target time).
+type Decisions = Vec<(u64, usize, hydraview::sync::SyncStatus, Option<u64>, u64)>;
+
+fn decisions(config: PipelineConfig) -> (hydraview::pipeline::Summary, Decisions) {
+    let (tx, rx) = crossbeam_channel::unbounded();
+    let summary =
+        pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), Some(tx)).unwrap();
+    let start = summary.replay_clock.expect("a replay has a clock").start_ns;
+    let mut out = Decisions::new();
+    for e in rx.try_iter() {
+        if let hydraview::pipeline::PipelineEvent::Published(f) = e {
+            for d in f.decisions {
+                out.push((
+                    f.scan_seq,
+                    d.camera,
+                    d.status,
+                    d.frame.map(|fr| fr.time_ns - start),
+                    d.target_ns - start,
+                ));
+            }
+        }
+    }
+    (summary, out)
+}
+
+/// Record a fast replay with its raw inputs, import the MCAP back into the
+/// replay formats, replay that fast: the same decisions, scan for scan.
+#[test]
+fn a_recording_replays_with_the_decisions_of_the_original() {
+    let out = scratch("replay");
+    let path = out.join("rec.mcap");
+    let mut config = fast_config("orig");
+    config.ros.mcap = Some(McapConfig::new(path.to_string_lossy().into_owned()));
+    let (original, want) = decisions(config);
+    assert!(want.len() > 60, "{} decisions", want.len());
+
+    let dir = fixture();
+    let rig = Rig::load(&dir.join("rig.toml")).unwrap();
+    let imported = pipeline::import_mcap(&path, &rig, &out.join("imported")).unwrap();
+    assert_eq!(imported.packets, original.counters.packets);
+    assert_eq!(imported.frames, original.camera_frames);
+    let mut again = PipelineConfig::new(
+        rig,
+        LidarSource::Pcap {
+            path: imported.pcap.clone(),
+            rate: ReplayRate::AsFastAsPossible,
+        },
+        CameraSource::Recording {
+            dir: imported.cameras.clone(),
+            rate: ReplayRate::AsFastAsPossible,
+        },
+    );
+    again.prefix = format!("hv-mcap-{}-again", std::process::id());
+    let (replayed, got) = decisions(again);
+    assert_eq!(replayed.counters.published, original.counters.published);
+    assert_eq!(got, want, "the replayed recording decides differently");
+}
+
+#[test]
+fn a_file_that_is_no_recording_is_refused_with_the_reason() {
+    let out = scratch("bad");
+    let rig = Rig::load(&fixture().join("rig.toml")).unwrap();
+    let not_mcap = out.join("not.mcap");
+    std::fs::write(&not_mcap, b"this is not an MCAP file at all").unwrap();
+    let e = pipeline::import_mcap(&not_mcap, &rig, &out.join("x")).unwrap_err();
+    assert!(e.to_string().contains("not a readable MCAP file"), "{e}");
+    // A recording without raw inputs has nothing to replay.
+    let fused_only = out.join("fused.mcap");
+    let mut config = fast_config("fusedonly");
+    let mut m = McapConfig::new(fused_only.to_string_lossy().into_owned());
+    m.raw_inputs = false;
+    config.ros.mcap = Some(m);
+    pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
+    let e = pipeline::import_mcap(&fused_only, &rig, &out.join("y")).unwrap_err();
+    assert!(e.to_string().contains("raw_inputs"), "{e}");
+}

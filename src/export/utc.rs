@@ -26,6 +26,15 @@ impl UtcMapping {
     }
 }
 
+impl UtcMapping {
+    /// The CLOCK_MONOTONIC ns of UTC stamp `utc_ns`: the inverse of
+    /// [`utc_ns`](Self::utc_ns), exact for every stamp it made.
+    pub fn mono_ns(&self, utc_ns: u64) -> u64 {
+        let t = i128::from(utc_ns) - i128::from(self.realtime_minus_monotonic_ns);
+        u64::try_from(t.max(0)).unwrap_or(u64::MAX)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -35,5 +44,7 @@ mod tests {
         let m = UtcMapping::new(1_000);
         assert_eq!(m.utc_ns(5), 1_005);
         assert_eq!(UtcMapping::new(-10).utc_ns(5), 0);
+        let m = UtcMapping::new(1_766_000_000_123_456_789);
+        assert_eq!(m.mono_ns(m.utc_ns(81_234_567_890_123)), 81_234_567_890_123);
     }
 }

@@ -37,6 +37,7 @@ mod channels;
 mod clocked;
 mod fast;
 mod fuse_stage;
+mod mcap_import;
 pub mod ratelimit;
 mod record;
 mod ros_output;
@@ -55,6 +56,7 @@ use std::time::Duration;
 
 pub use accounting::{LidarCounters, ScanLedger};
 pub use channels::Overflow;
+pub use mcap_import::{import_mcap, McapImport, McapImportError};
 pub use record::RecordError;
 pub use ros_output::{McapConfig, RosOutputConfig};
 pub use sources::ReplayClock;

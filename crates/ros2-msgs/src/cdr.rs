@@ -223,6 +223,11 @@ impl<'a> CdrReader<'a> {
         Ok(out)
     }
 
+    /// Reads a fixed-size `uint8[len]` array (no length prefix).
+    pub fn fixed_bytes(&mut self, len: usize) -> Result<&'a [u8], DecodeError> {
+        self.take(len)
+    }
+
     /// Reads a `uint8`.
     pub fn u8(&mut self) -> Result<u8, DecodeError> {
         Ok(self.take(1)?[0])

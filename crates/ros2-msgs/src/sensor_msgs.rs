@@ -3,8 +3,9 @@
 
 use std::borrow::Cow;
 
-use crate::cdr::CdrWriter;
-use crate::message::{ros_message, CdrEncode};
+use crate::cdr::{CdrReader, CdrWriter};
+use crate::error::DecodeError;
+use crate::message::{ros_message, CdrDecode, CdrEncode};
 use crate::schema;
 use crate::std_msgs::Header;
 
@@ -141,6 +142,21 @@ impl CdrEncode for CompressedImage<'_> {
         self.header.write_cdr(w);
         w.string(&self.format);
         w.bytes(self.data);
+    }
+}
+
+impl<'a> CompressedImage<'a> {
+    /// Decodes a CDR message, borrowing the image bytes from it.
+    pub fn decode(message: &'a [u8]) -> Result<CompressedImage<'a>, DecodeError> {
+        let mut r = CdrReader::new(message)?;
+        let header = Header::read_cdr(&mut r)?;
+        let format = r.string()?;
+        let data = r.bytes()?;
+        Ok(CompressedImage {
+            header,
+            format: format.into(),
+            data,
+        })
     }
 }
 

@@ -1,7 +1,8 @@
 //! velodyne_msgs: VelodynePacket and VelodyneScan (raw packets).
 
-use crate::cdr::CdrWriter;
-use crate::message::{ros_message, CdrEncode};
+use crate::cdr::{CdrReader, CdrWriter};
+use crate::error::DecodeError;
+use crate::message::{ros_message, CdrDecode, CdrEncode};
 use crate::schema;
 use crate::std_msgs::{Header, Time};
 
@@ -56,4 +57,26 @@ impl CdrEncode for VelodyneScan<'_> {
             p.write_cdr(w);
         }
     }
+}
+/// Decodes a `VelodyneScan` message, calling `packet` with each packet's
+/// stamp and bytes in order (borrowed from the message); returns the header.
+pub fn decode_scan(
+    message: &[u8],
+    mut packet: impl FnMut(Time, &[u8; VELODYNE_PACKET_SIZE]),
+) -> Result<Header, DecodeError> {
+    let mut r = CdrReader::new(message)?;
+    let header = Header::read_cdr(&mut r)?;
+    let n = r.seq_len(8 + VELODYNE_PACKET_SIZE)?;
+    for _ in 0..n {
+        let stamp = Time::read_cdr(&mut r)?;
+        let bytes = r.fixed_bytes(VELODYNE_PACKET_SIZE)?;
+        let data: &[u8; VELODYNE_PACKET_SIZE] =
+            bytes.try_into().map_err(|_| DecodeError::Truncated {
+                offset: r.position(),
+                needed: VELODYNE_PACKET_SIZE,
+                available: bytes.len(),
+            })?;
+        packet(stamp, data);
+    }
+    Ok(header)
 }
