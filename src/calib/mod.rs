@@ -11,15 +11,22 @@
 //! z forward); pixel centres sit at integer coordinates.
 
 pub mod board;
+mod board_window;
 pub mod check;
 pub mod corners;
+pub mod coverage;
+pub mod debug_images;
 pub mod edge_score;
 pub mod extrinsic;
 pub mod intrinsic;
+mod lattice;
 pub mod lens;
 pub mod lidar_board;
 pub mod lm;
+mod plane;
 pub mod pnp;
+mod saddle;
+mod subpixel;
 pub mod zhang;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};

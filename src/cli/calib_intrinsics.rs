@@ -7,7 +7,10 @@ use anyhow::Context as _;
 
 use hydraview::calib::board::GrayImage;
 use hydraview::calib::corners::{find_corners, DetectOptions};
+use hydraview::calib::coverage::ViewSpread;
+use hydraview::calib::debug_images::{coverage_image, view_image};
 use hydraview::calib::{calibrate_intrinsics, BoardSpec};
+use hydraview::overlay::write_png;
 use hydraview::rig::camera_info::to_camera_info_yaml;
 use hydraview::rig::{LidarConfig, Rig};
 
@@ -37,6 +40,12 @@ pub struct Args {
     /// Also write the result into this rig file's camera `--name`.
     #[arg(long)]
     pub rig: Option<PathBuf>,
+    /// Write pictures here (created if missing): every view with its
+    /// detected corners and their order (`NAME.corners.png`; a rejected
+    /// view framed in red, `NAME.rejected.png`) and `coverage.png`, the
+    /// corners of all accepted views on one canvas.
+    #[arg(long)]
+    pub debug_dir: Option<PathBuf>,
 }
 
 /// Reads an image as grayscale.
@@ -98,8 +107,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if files.is_empty() {
         anyhow::bail!("{}: no .png or .jpg images", args.images.display());
     }
+    if let Some(dir) = &args.debug_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     let mut views = Vec::new();
     let mut used = Vec::new();
+    let mut rejected: Vec<(PathBuf, String)> = Vec::new();
     let mut size: Option<(u32, u32)> = None;
     for f in &files {
         let img = read_gray(f)?;
@@ -115,15 +128,46 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ),
             Some(_) => {}
         }
-        match find_corners(&img, &board, &DetectOptions::default()) {
+        let found = find_corners(&img, &board, &DetectOptions::default());
+        if let Some(dir) = &args.debug_dir {
+            let stem = f
+                .file_stem()
+                .map_or_else(|| "view".into(), |s| s.to_string_lossy());
+            let (pic, suffix) = match &found {
+                Ok(c) => (view_image(&img, Some(c), board.cols), "corners"),
+                Err(_) => (view_image(&img, None, board.cols), "rejected"),
+            };
+            let out = dir.join(format!("{stem}.{suffix}.png"));
+            write_png(&out, &pic).with_context(|| format!("cannot write {}", out.display()))?;
+        }
+        match found {
             Ok(c) => {
                 views.push(c);
                 used.push(f.clone());
             }
-            Err(e) => println!("rejected {}: {e}", f.display()),
+            Err(e) => {
+                println!("rejected {}: {e}", f.display());
+                rejected.push((f.clone(), e.to_string()));
+            }
         }
     }
     let (width, height) = size.context("no images")?;
+    if let Some(dir) = &args.debug_dir {
+        let out = dir.join("coverage.png");
+        write_png(&out, &coverage_image(width, height, &views, board.cols))
+            .with_context(|| format!("cannot write {}", out.display()))?;
+        println!("debug pictures in {}", dir.display());
+    }
+    if !rejected.is_empty() {
+        println!("{} of {} views rejected:", rejected.len(), files.len());
+        for (f, why) in &rejected {
+            let name = f.file_name().map_or_else(
+                || f.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            println!("  {name}: {why}");
+        }
+    }
     let cal = calibrate_intrinsics(&board, &views)
         .with_context(|| format!("calibrating from {} views", views.len()))?;
     for (f, rms) in used.iter().zip(&cal.view_rms_px) {
@@ -143,6 +187,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         l.fx, s[0], l.fy, s[1], l.cx, s[2], l.cy, s[3]
     );
     println!("distortion k1 k2 p1 p2 k3 = {:?}", l.distortion);
+    let spread = ViewSpread::of(width, height, &views, &cal.poses);
+    let tilts: Vec<String> = spread.tilt_deg.iter().map(|t| format!("{t:.0}")).collect();
+    println!(
+        "coverage {:.0} % of the image; board tilt per view (degrees): {}",
+        100.0 * spread.cells_covered,
+        tilts.join(" ")
+    );
+    for w in spread.warnings() {
+        println!("warning: {w}");
+    }
 
     let mut camera = l.camera(&args.name, width, height);
     camera.device = args.device.clone();
