@@ -39,17 +39,9 @@ pub struct FrameStamp {
     pub time_ns: MonoNs,
 }
 
-/// How a camera's frame relates to its target time.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[repr(u8)]
-pub enum SyncStatus {
-    /// A frame within the threshold of the target.
-    Fresh = 0,
-    /// The nearest frame is outside the threshold (reported, flagged).
-    Late = 1,
-    /// No usable frame: none stored, or the camera has stalled.
-    Missing = 2,
-}
+/// How a camera's frame relates to its target time. Its codes are part of
+/// the wire format, so it is defined in the `hydraview-wire` crate.
+pub use hydraview_wire::SyncStatus;
 
 /// The outcome for one camera and one target time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -13,8 +13,8 @@ use iceoryx2::prelude::{
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use super::cleanup::{open_node, CleanupReport, NodeOptions};
-use super::{IpcService, Qos, TransportError, SAMPLE_SENT_EVENT};
+use hydraview_wire::node::{open_node, CleanupReport, NodeOptions};
+use hydraview_wire::{IpcService, Qos, TransportError, SAMPLE_SENT_EVENT};
 
 /// Notifiers per event service: the publisher, and room for a restarted
 /// one while the dead one is being removed.
@@ -53,7 +53,9 @@ where
         qos: Qos,
         max_len: usize,
     ) -> Result<Self, TransportError> {
-        let (node, cleanup) = open_node(node)?;
+        let opts = node;
+        let (node, cleanup) = open_node(opts)?;
+        log_cleanup(&opts.name, cleanup);
         let sname = ServiceName::new(&service_name).map_err(|e| TransportError::ServiceName {
             service: service_name.clone(),
             source: Box::new(e),
@@ -162,7 +164,7 @@ where
     {
         sample
             .user_header_mut()
-            .stamp(self.next_sequence(), super::monotonic_now_ns());
+            .stamp(self.next_sequence(), hydraview_wire::monotonic_now_ns());
         self.send(sample)
     }
 
@@ -191,6 +193,26 @@ where
     }
 }
 
+/// Says what the cleanup before creating node `node` removed, if anything
+/// (the wire crate, which does the cleanup, logs nothing).
+pub(crate) fn log_cleanup(node: &str, report: CleanupReport) {
+    if report.removed > 0 || report.failed > 0 {
+        tracing::info!(
+            node = %node,
+            removed = report.removed,
+            failed = report.failed,
+            "removed stale iceoryx2 resources of dead processes"
+        );
+    }
+    if report.failed > 0 {
+        tracing::warn!(
+            node = %node,
+            failed = report.failed,
+            "could not remove dead iceoryx2 nodes (another user's, or an error iceoryx2 did not explain)"
+        );
+    }
+}
+
 /// A user header that carries a sequence number and its send time.
 pub(crate) trait Stamped {
     /// Sets both just before the send.
@@ -209,7 +231,7 @@ macro_rules! impl_stamped {
 }
 
 impl_stamped!(
-    super::header::FusedHeader,
-    super::header::PointsHeader,
-    super::header::ViewHeader
+    hydraview_wire::FusedHeader,
+    hydraview_wire::PointsHeader,
+    hydraview_wire::ViewHeader
 );

@@ -9,15 +9,29 @@
 
 use iceoryx2::sample_mut::SampleMut;
 
-use super::channel::Channel;
-use super::cleanup::{CleanupReport, NodeOptions};
-use super::header::{FusedHeader, PointsHeader, ViewHeader, MAX_CAMERAS, MAX_LAYERS};
-use super::{
+use hydraview_wire::header::{
+    CameraEntry, FusedHeader, PointsHeader, ViewHeader, MAX_CAMERAS, MAX_LAYERS,
+};
+use hydraview_wire::node::{CleanupReport, NodeOptions};
+use hydraview_wire::{
     fused_service_name, points_service_name, view_service_name, IpcService, Qos, TransportError,
     DEFAULT_PREFIX,
 };
+
+use super::channel::Channel;
 use crate::fusion::{CameraLayersMut, ColoredPoint, FusedLayout};
 use crate::sync::SyncDecision;
+
+/// Records a synchronizer decision in a camera entry: status, chosen
+/// frame, target, gap and threshold.
+fn write_decision(entry: &mut CameraEntry, d: &SyncDecision) {
+    entry.status = d.status.code();
+    entry.frame_seq = d.frame.map_or(0, |f| f.seq);
+    entry.frame_time_ns = d.frame.map_or(0, |f| f.time_ns);
+    entry.target_ns = d.target_ns;
+    entry.gap_ns = d.gap_ns;
+    entry.threshold_ns = d.threshold_ns;
+}
 
 /// The options every publisher builder has, over a `service:
 /// ServiceOptions` field; `$qos` and `$node` name the defaults in the docs.
@@ -204,7 +218,7 @@ impl FusedSample<'_> {
                     value: decision.camera,
                     limit: cameras,
                 })?;
-        entry.set_decision(decision);
+        write_decision(entry, decision);
         Ok(())
     }
 
@@ -514,7 +528,7 @@ impl ViewSample<'_> {
                 limit: h.camera_index as usize,
             });
         }
-        h.camera.set_decision(decision);
+        write_decision(&mut h.camera, decision);
         Ok(())
     }
 

@@ -6,17 +6,21 @@
 //! removes its resources and its registrations in every service, so the
 //! next daemon or subscriber opens the services as if nothing had
 //! happened. Every HydraView node does this before creating ports, and
-//! reports what it removed.
+//! reports what it removed ([`CleanupReport`]; this crate logs nothing,
+//! the caller decides what to say).
+//!
+//! Also here: the process's iceoryx2 configuration, chosen once for every
+//! node of the process, publishers and subscribers alike.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
 
-use iceoryx2::node::{NodeBuilder, NodeCleanupFailure, NodeState, NodeView};
+use iceoryx2::node::{NodeBuilder, NodeCleanupFailure, NodeState};
 use iceoryx2::prelude::{
     CallbackProgression, Config, FilePath, Node, NodeName, SemanticString, SignalHandlingMode,
 };
 
-use super::{IpcService, TransportError};
+use crate::{IpcService, TransportError};
 
 /// Where this process's iceoryx2 configuration came from.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -68,37 +72,45 @@ pub fn iceoryx2_search_path() -> Vec<PathBuf> {
     paths
 }
 
-/// Reads an iceoryx2 config file (keys left out keep iceoryx2's defaults,
-/// as in `Config::from_file`), with the TOML error in the message.
+/// How a config file becomes a [`Config`]: [`read_iceoryx2_config`] here,
+/// or a reader that explains TOML errors in more detail (the daemon's,
+/// which has a TOML parser at hand).
+pub type ConfigReader = fn(&Path) -> Result<Config, TransportError>;
+
+/// Reads an iceoryx2 config file with iceoryx2's own `Config::from_file`
+/// (keys left out keep iceoryx2's defaults). The OS's reason is in the
+/// error when the file cannot be opened; for a file that is not an
+/// iceoryx2 config, iceoryx2's error kind (its log has the TOML detail).
 pub fn read_iceoryx2_config(path: &Path) -> Result<Config, TransportError> {
     let err = |reason: String| TransportError::Iceoryx2Config {
         path: path.to_path_buf(),
         reason,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-    toml::from_str::<Config>(&text).map_err(|e| err(format!("not an iceoryx2 config: {e}")))
+    std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+    let file = FilePath::new(path.as_os_str().as_encoded_bytes())
+        .map_err(|e| err(format!("not a path iceoryx2 accepts: {e:?}")))?;
+    Config::from_file(&file).map_err(|e| err(format!("not an iceoryx2 config: {e:?}")))
 }
 
 /// Decides the config: `named` if given, else the first existing file of
-/// `search`, else the defaults. A file that exists but cannot be read is
-/// an error, not a reason to try the next one: running on another
-/// config than the subscribers means not seeing each other's services.
+/// `search`, else the defaults, reading files with `read`. A file that
+/// exists but cannot be read is an error, not a reason to try the next
+/// one: running on another config than the subscribers means not seeing
+/// each other's services.
 fn resolve_iceoryx2_config(
     named: Option<&Path>,
     search: &[PathBuf],
+    read: ConfigReader,
 ) -> Result<(Config, Iceoryx2ConfigSource), TransportError> {
     if let Some(path) = named {
         return Ok((
-            read_iceoryx2_config(path)?,
+            read(path)?,
             Iceoryx2ConfigSource::Named(path.to_path_buf()),
         ));
     }
     for path in search {
         if path.exists() {
-            return Ok((
-                read_iceoryx2_config(path)?,
-                Iceoryx2ConfigSource::Found(path.clone()),
-            ));
+            return Ok((read(path)?, Iceoryx2ConfigSource::Found(path.clone())));
         }
     }
     Ok((Config::default(), Iceoryx2ConfigSource::Defaults))
@@ -111,7 +123,16 @@ fn resolve_iceoryx2_config(
 /// again for the same choice is fine, naming another file once one is in
 /// use is an error (nodes of one process must share a config).
 pub fn use_iceoryx2_config(named: Option<&Path>) -> Result<Iceoryx2ConfigSource, TransportError> {
-    let (_, source) = chosen(named)?;
+    use_iceoryx2_config_with(named, read_iceoryx2_config)
+}
+
+/// [`use_iceoryx2_config`] reading the file with `read` (used only if this
+/// call is the one that makes the choice).
+pub fn use_iceoryx2_config_with(
+    named: Option<&Path>,
+    read: ConfigReader,
+) -> Result<Iceoryx2ConfigSource, TransportError> {
+    let (_, source) = chosen(named, read)?;
     match (named, source) {
         (Some(path), Iceoryx2ConfigSource::Named(used)) if used != path => {
             Err(TransportError::Iceoryx2Config {
@@ -130,7 +151,10 @@ pub fn use_iceoryx2_config(named: Option<&Path>) -> Result<Iceoryx2ConfigSource,
 }
 
 /// The process's config, chosen on first use.
-fn chosen(named: Option<&Path>) -> Result<&'static (Config, Iceoryx2ConfigSource), TransportError> {
+fn chosen(
+    named: Option<&Path>,
+    read: ConfigReader,
+) -> Result<&'static (Config, Iceoryx2ConfigSource), TransportError> {
     if let Some(c) = ICEORYX2_CONFIG.get() {
         return Ok(c);
     }
@@ -140,7 +164,7 @@ fn chosen(named: Option<&Path>) -> Result<&'static (Config, Iceoryx2ConfigSource
     if let Some(c) = ICEORYX2_CONFIG.get() {
         return Ok(c);
     }
-    let (config, source) = resolve_iceoryx2_config(named, &iceoryx2_search_path())?;
+    let (config, source) = resolve_iceoryx2_config(named, &iceoryx2_search_path(), read)?;
     if let Iceoryx2ConfigSource::Named(path) | Iceoryx2ConfigSource::Found(path) = &source {
         // Also make it iceoryx2's global config, which it falls back to
         // where no node is at hand (removing a dead node whose details are
@@ -148,16 +172,13 @@ fn chosen(named: Option<&Path>) -> Result<&'static (Config, Iceoryx2ConfigSource
         if let Ok(file) = FilePath::new(path.as_os_str().as_encoded_bytes()) {
             let _ = Config::setup_global_config_from_file(&file);
         }
-        tracing::info!("iceoryx2 config: {source}");
-    } else {
-        tracing::debug!("iceoryx2 config: {source}");
     }
     Ok(ICEORYX2_CONFIG.get_or_init(|| (config, source)))
 }
 
 /// The config every HydraView node and node listing uses.
 pub(crate) fn iceoryx2_config() -> Result<&'static Config, TransportError> {
-    chosen(None).map(|(config, _)| config)
+    chosen(None, read_iceoryx2_config).map(|(config, _)| config)
 }
 
 /// What a cleanup pass found.
@@ -177,7 +198,8 @@ pub struct CleanupReport {
 }
 
 impl CleanupReport {
-    fn add(&mut self, other: CleanupReport) {
+    /// Adds another pass's counts.
+    pub fn add(&mut self, other: CleanupReport) {
         self.removed += other.removed;
         self.raced += other.raced;
         self.failed += other.failed;
@@ -220,30 +242,25 @@ pub fn cleanup_stale_resources() -> Result<CleanupReport, TransportError> {
         source: Box::new(e),
     })?;
     for view in dead {
-        let id = format!("{:?}", view.id());
         match view.try_remove_stale_resources() {
             Ok(()) => report.removed += 1,
             // Another process (a subscriber starting at the same time) is
             // removing or has removed it: the outcome wanted, nothing for
             // an operator to act on.
             Err(
-                e @ (NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode
-                | NodeCleanupFailure::ResourcesAlreadyCleanedUp),
-            ) => {
-                tracing::debug!(node = %id, error = ?e, "dead iceoryx2 node removed by another process");
-                report.raced += 1;
-            }
-            Err(e) => {
-                tracing::warn!(node = %id, error = ?e, "could not remove a dead iceoryx2 node");
-                report.failed += 1;
-            }
+                NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode
+                | NodeCleanupFailure::ResourcesAlreadyCleanedUp,
+            ) => report.raced += 1,
+            Err(_) => report.failed += 1,
         }
     }
     Ok(report)
 }
 
-/// Cleans up dead nodes, then creates this process's node.
-pub(crate) fn open_node(
+/// Cleans up dead nodes, then creates a node of this process with the
+/// process's iceoryx2 config; what every publisher and subscriber does
+/// first. Returns the node and what the cleanup removed.
+pub fn open_node(
     opts: &NodeOptions,
 ) -> Result<(Node<IpcService>, CleanupReport), TransportError> {
     let node_err = |source: Box<dyn std::error::Error + Send + Sync>| TransportError::Node {
@@ -266,21 +283,13 @@ pub(crate) fn open_node(
     // A node may have died between the list above and our creation.
     let late = node.try_cleanup_dead_nodes();
     // iceoryx2's pass does not say why a node failed: after the pass above
-    // (which warned of each real failure), that is another process racing
+    // (which counted each real failure), that is another process racing
     // us to it, or one of those failures again.
     report.add(CleanupReport {
         removed: late.cleanups,
         raced: late.failed_cleanups,
         failed: 0,
     });
-    if report.removed > 0 || report.failed > 0 {
-        tracing::info!(
-            node = %opts.name,
-            removed = report.removed,
-            failed = report.failed,
-            "removed stale iceoryx2 resources of dead processes"
-        );
-    }
     Ok((node, report))
 }
 
@@ -299,7 +308,7 @@ mod tests {
     fn no_file_means_iceoryx2s_defaults() {
         let dir = scratch("none");
         let search = [dir.join("a/iceoryx2.toml"), dir.join("b/iceoryx2.toml")];
-        let (config, source) = resolve_iceoryx2_config(None, &search).expect("defaults");
+        let (config, source) = resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("defaults");
         assert_eq!(source, Iceoryx2ConfigSource::Defaults);
         assert_eq!(config, Config::default());
         let _ = std::fs::remove_dir_all(&dir);
@@ -311,21 +320,21 @@ mod tests {
         let (first, second) = (dir.join("first.toml"), dir.join("second.toml"));
         std::fs::write(&second, "[global]\nprefix = \"hvsecond_\"\n").expect("write");
         let search = [first.clone(), second.clone()];
-        let (config, source) = resolve_iceoryx2_config(None, &search).expect("second");
+        let (config, source) = resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("second");
         assert_eq!(source, Iceoryx2ConfigSource::Found(second.clone()));
         assert_eq!(config.global.prefix.to_string(), "hvsecond_");
         // Keys left out keep their defaults.
         assert_eq!(config.defaults, Config::default().defaults);
 
         std::fs::write(&first, "[global]\nprefix = \"hvfirst_\"\n").expect("write");
-        let (config, source) = resolve_iceoryx2_config(None, &search).expect("first");
+        let (config, source) = resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("first");
         assert_eq!(source, Iceoryx2ConfigSource::Found(first.clone()));
         assert_eq!(config.global.prefix.to_string(), "hvfirst_");
 
         // A named file beats the search path.
         let named = dir.join("named.toml");
         std::fs::write(&named, "[global]\nprefix = \"hvnamed_\"\n").expect("write");
-        let (config, source) = resolve_iceoryx2_config(Some(&named), &search).expect("named");
+        let (config, source) = resolve_iceoryx2_config(Some(&named), &search, read_iceoryx2_config).expect("named");
         assert_eq!(source, Iceoryx2ConfigSource::Named(named.clone()));
         assert_eq!(config.global.prefix.to_string(), "hvnamed_");
         let _ = std::fs::remove_dir_all(&dir);
@@ -337,13 +346,15 @@ mod tests {
         let (broken, good) = (dir.join("broken.toml"), dir.join("good.toml"));
         std::fs::write(&broken, "[global]\nprefix = 7\n").expect("write");
         std::fs::write(&good, "").expect("write");
-        let e = resolve_iceoryx2_config(None, &[broken.clone(), good]).unwrap_err();
+        let e = resolve_iceoryx2_config(None, &[broken.clone(), good], read_iceoryx2_config)
+            .unwrap_err();
         let msg = e.to_string();
         assert!(
-            msg.contains("broken.toml") && msg.contains("prefix"),
+            msg.contains("broken.toml") && msg.contains("not an iceoryx2 config"),
             "{msg}"
         );
-        let e = resolve_iceoryx2_config(Some(&dir.join("missing.toml")), &[]).unwrap_err();
+        let e = resolve_iceoryx2_config(Some(&dir.join("missing.toml")), &[], read_iceoryx2_config)
+            .unwrap_err();
         assert!(e.to_string().contains("missing.toml"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -11,8 +11,8 @@ use iceoryx2::prelude::{Node, ServiceName, ZeroCopySend};
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use super::cleanup::{open_node, CleanupReport, NodeOptions};
-use super::{monotonic_now_ns, IpcService, TransportError};
+use crate::node::{open_node, CleanupReport, NodeOptions};
+use crate::{monotonic_now_ns, IpcService, TransportError};
 
 /// How often a subscriber retries opening a service that does not exist
 /// yet: short against a 100 ms scan period, long against the cost of an

@@ -11,8 +11,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::fusion::{ColoredPoint, FusedLayout, LayerDesc, LayerKind};
-use crate::sync::{SyncDecision, SyncStatus};
+use crate::layout::{FusedLayout, LayerDesc, LayerKind};
+use crate::point::ColoredPoint;
 
 /// `"HVW1"` as a little-endian u32: the first four bytes of every header.
 pub const WIRE_MAGIC: u32 = u32::from_le_bytes(*b"HVW1");
@@ -36,6 +36,37 @@ pub const VIEW_HEADER_TYPE_NAME: &str = "hydraview::ViewHeader";
 /// The iceoryx2 type name of the `hydraview/points` payload element.
 pub const COLORED_POINT_TYPE_NAME: &str = "hydraview::ColoredPoint";
 
+/// How a camera's frame relates to its target time: the synchronizer's
+/// verdict, carried per camera in [`CameraEntry::status`] as the
+/// [`status`] codes (the discriminants).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum SyncStatus {
+    /// A frame within the threshold of the target.
+    Fresh = 0,
+    /// The nearest frame is outside the threshold (reported, flagged).
+    Late = 1,
+    /// No usable frame: none stored, or the camera has stalled.
+    Missing = 2,
+}
+
+impl SyncStatus {
+    /// The wire code, one of the [`status`] constants.
+    pub const fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// The status of a wire code, `None` for an unknown value.
+    pub const fn from_code(code: u32) -> Option<SyncStatus> {
+        match code {
+            status::FRESH => Some(SyncStatus::Fresh),
+            status::LATE => Some(SyncStatus::Late),
+            status::MISSING => Some(SyncStatus::Missing),
+            _ => None,
+        }
+    }
+}
+
 /// Per-camera sync status on the wire (the [`SyncStatus`] discriminants).
 pub mod status {
     /// A frame within the threshold of the target.
@@ -55,7 +86,7 @@ pub struct WireLayer {
     /// [`LayerKind`] discriminant (0 rgb, 1 depth, 2 intensity, 3 ring,
     /// 4 time offset).
     pub kind: u32,
-    /// [`ElementType`](crate::fusion::ElementType) discriminant (0 u8, 1 f32, 2 i32).
+    /// [`ElementType`](crate::layout::ElementType) discriminant (0 u8, 1 f32, 2 i32).
     pub element: u32,
     /// Channels per pixel.
     pub channels: u32,
@@ -135,25 +166,9 @@ impl CameraEntry {
         }
     }
 
-    /// Records a synchronizer decision: status, chosen frame, target, gap
-    /// and threshold.
-    pub fn set_decision(&mut self, d: &SyncDecision) {
-        self.status = d.status as u32;
-        self.frame_seq = d.frame.map_or(0, |f| f.seq);
-        self.frame_time_ns = d.frame.map_or(0, |f| f.time_ns);
-        self.target_ns = d.target_ns;
-        self.gap_ns = d.gap_ns;
-        self.threshold_ns = d.threshold_ns;
-    }
-
     /// The status as the typed enum, `None` for an unknown value.
     pub fn sync_status(&self) -> Option<SyncStatus> {
-        match self.status {
-            status::FRESH => Some(SyncStatus::Fresh),
-            status::LATE => Some(SyncStatus::Late),
-            status::MISSING => Some(SyncStatus::Missing),
-            _ => None,
-        }
+        SyncStatus::from_code(self.status)
     }
 
     /// The valid layer entries.
@@ -341,7 +356,6 @@ const _: () = assert!(std::mem::align_of::<FusedHeader>() == 8);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sync::FrameStamp;
 
     fn layout() -> FusedLayout {
         FusedLayout::new(
@@ -400,24 +414,15 @@ mod tests {
     }
 
     #[test]
-    fn decision_is_recorded() {
-        let l = layout();
-        let mut h = FusedHeader::for_layout(&l).unwrap();
-        let d = SyncDecision {
-            camera: 0,
-            status: SyncStatus::Late,
-            frame: Some(FrameStamp {
-                seq: 7,
-                time_ns: 1_000,
-            }),
-            target_ns: 900,
-            gap_ns: 100,
-            threshold_ns: 50,
-        };
-        h.cameras_mut()[0].set_decision(&d);
-        let c = &h.cameras()[0];
-        assert_eq!(c.sync_status(), Some(SyncStatus::Late));
-        assert_eq!((c.frame_seq, c.frame_time_ns, c.gap_ns), (7, 1_000, 100));
+    fn status_codes_round_trip() {
+        for s in [SyncStatus::Fresh, SyncStatus::Late, SyncStatus::Missing] {
+            assert_eq!(SyncStatus::from_code(s.code()), Some(s));
+        }
+        assert_eq!(SyncStatus::Missing.code(), status::MISSING);
+        assert_eq!(SyncStatus::from_code(3), None);
+        let mut e = CameraEntry::default();
+        e.status = status::LATE;
+        assert_eq!(e.sync_status(), Some(SyncStatus::Late));
     }
 
     #[test]

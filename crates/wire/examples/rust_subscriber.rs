@@ -1,7 +1,9 @@
-//! Subscribe to HydraView's fused frames from Rust: no copy, typed layers.
+//! Subscribe to HydraView's fused frames from Rust: no copy, typed layers,
+//! and only the `hydraview-wire` crate to build (iceoryx2, bytemuck,
+//! thiserror), not the daemon.
 //!
 //! ```sh
-//! cargo run --example rust_subscriber -- [prefix] [frames]
+//! cargo run --release -p hydraview-wire --example rust_subscriber -- [prefix] [frames]
 //! ```
 //!
 //! Prints, per frame, each camera's status and how many of its pixels got
@@ -9,7 +11,7 @@
 
 use std::time::Duration;
 
-use hydraview::subscribe::FusedSubscriber;
+use hydraview_wire::FusedSubscriber;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);

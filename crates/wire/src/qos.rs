@@ -153,9 +153,9 @@ mod tests {
     /// the six views of the shipped rig with every layer.
     #[test]
     fn view_budget_at_qvga_and_vga() {
-        let view_header = std::mem::size_of::<crate::transport::ViewHeader>();
+        let view_header = std::mem::size_of::<crate::ViewHeader>();
         let bytes = |w: u32, h: u32, qos: Qos| {
-            let layout = crate::fusion::FusedLayout::new(&[(w, h)], &crate::fusion::LayerKind::ALL)
+            let layout = crate::FusedLayout::new(&[(w, h)], &crate::LayerKind::ALL)
                 .expect("layout");
             6 * qos.shared_memory_bytes(layout.total_size(), view_header)
         };

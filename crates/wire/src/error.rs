@@ -1,4 +1,5 @@
 //! Errors of the transport, each naming the service and the operation.
+//! Publishers (in the daemon) and subscribers (here) share them.
 
 /// Any iceoryx2 error, boxed: their types differ per operation and are all
 /// plain enums.
@@ -104,12 +105,13 @@ pub enum TransportError {
         /// The service.
         service: String,
         /// The layout error.
-        source: crate::fusion::LayoutError,
+        source: crate::layout::LayoutError,
     },
 }
 
 impl TransportError {
-    pub(crate) fn io(
+    /// [`TransportError::Io`] of `op` on `service`.
+    pub fn io(
         service: &str,
         op: &'static str,
         source: impl std::error::Error + Send + Sync + 'static,
@@ -121,7 +123,8 @@ impl TransportError {
         }
     }
 
-    pub(crate) fn port(
+    /// [`TransportError::Port`]: creating a `port` of `service` failed.
+    pub fn port(
         service: &str,
         port: &'static str,
         source: impl std::error::Error + Send + Sync + 'static,
@@ -133,7 +136,8 @@ impl TransportError {
         }
     }
 
-    pub(crate) fn service(
+    /// [`TransportError::Service`]: `op` on `service` failed.
+    pub fn service(
         service: &str,
         op: &'static str,
         source: impl std::error::Error + Send + Sync + 'static,
