@@ -4,7 +4,7 @@
     pip install iceoryx2==0.10.0 numpy
     python3 examples/python_subscriber.py --count 10
 
-The header layout mirrors `hydraview::transport::header` (see
+The header layout mirrors `hydraview_wire::header` (crates/wire/src/header.rs; see
 docs/wire-format.md); its iceoryx2 type name must match the Rust one or the
 service will not open. Each layer becomes a NumPy array that points into
 the shared-memory sample: drop the arrays before the next receive.
@@ -123,7 +123,7 @@ def camera_layers(cam: CameraEntry, payload: np.ndarray, index: int) -> dict:
 
 
 def checksum(array: np.ndarray) -> int:
-    """Same as hydraview::subscribe::layer_checksum: sum b_i*((i mod 65521)+1) mod 2^64."""
+    """Same as hydraview_wire::layer_checksum: sum b_i*((i mod 65521)+1) mod 2^64."""
     b = np.ascontiguousarray(array).view(np.uint8).ravel().astype(np.uint64)
     weights = (np.arange(b.size, dtype=np.uint64) % np.uint64(65521)) + np.uint64(1)
     return int(np.sum(b * weights, dtype=np.uint64))

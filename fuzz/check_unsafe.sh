@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Enforces the unsafe policy (STYLE / issue 8): `unsafe` appears only in
-# drivers/ and src/transport/, and every use (block, impl, fn) carries a
+# drivers/ and the transport (src/transport/ and the wire crate,
+# crates/wire/), and every use (block, impl, fn) carries a
 # `// SAFETY:` comment, on its own line or in the comment block right above
 # it (or within the 3 lines above). Lists every use it finds; exits 1 on a
 # violation. Comments that merely mention the word are not uses.
@@ -24,11 +25,11 @@ for f in $(printf '%s\n' $files | sort -u); do
         count=$((count + 1))
         where=ok
         case "$f" in
-            drivers/* | src/transport/*) ;;
+            drivers/* | src/transport/* | crates/wire/*) ;;
             *) where=outside ;;
         esac
         if [ "$where" = outside ]; then
-            echo "FAIL $f:$line: unsafe outside drivers/ and src/transport/: $code"
+            echo "FAIL $f:$line: unsafe outside drivers/, src/transport/ and crates/wire/: $code"
             bad=1
         elif [ "$status" != safety ]; then
             echo "FAIL $f:$line: unsafe without a // SAFETY: comment above it: $code"
