@@ -42,8 +42,7 @@ mod tests {
 
     #[test]
     fn a_broken_file_names_the_key() {
-        let dir =
-            std::env::temp_dir().join(format!("hv-iox2cfg-daemon-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("hv-iox2cfg-daemon-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("scratch dir");
         let broken = dir.join("broken.toml");
         std::fs::write(&broken, "[global]\nprefix = 7\n").expect("write");

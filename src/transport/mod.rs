@@ -29,19 +29,18 @@ mod config;
 mod publisher;
 
 pub use config::{read_iceoryx2_config, use_iceoryx2_config};
-pub use hydraview_wire::header;
-pub use hydraview_wire::node::{
-    cleanup_stale_resources, iceoryx2_search_path, CleanupReport, Iceoryx2ConfigSource,
-    NodeOptions,
-};
-pub use hydraview_wire::{
-    fused_service_name, monotonic_now_ns, points_service_name, view_service_name, IpcService,
-    Qos, RawSample, RawSubscriber, RawSubscriberBuilder, TransportError, DEFAULT_PREFIX,
-    SAMPLE_SENT_EVENT,
-};
 pub use header::{
     CameraEntry, FusedHeader, PointsHeader, ViewHeader, WireLayer, MAX_CAMERAS, MAX_LAYERS,
     WIRE_MAGIC, WIRE_VERSION,
+};
+pub use hydraview_wire::header;
+pub use hydraview_wire::node::{
+    cleanup_stale_resources, iceoryx2_search_path, CleanupReport, Iceoryx2ConfigSource, NodeOptions,
+};
+pub use hydraview_wire::{
+    fused_service_name, monotonic_now_ns, points_service_name, view_service_name, IpcService, Qos,
+    RawSample, RawSubscriber, RawSubscriberBuilder, TransportError, DEFAULT_PREFIX,
+    SAMPLE_SENT_EVENT,
 };
 pub use publisher::{
     FusedPublisher, FusedPublisherBuilder, FusedSample, PointsPublisher, PointsPublisherBuilder,

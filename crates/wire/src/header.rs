@@ -420,8 +420,10 @@ mod tests {
         }
         assert_eq!(SyncStatus::Missing.code(), status::MISSING);
         assert_eq!(SyncStatus::from_code(3), None);
-        let mut e = CameraEntry::default();
-        e.status = status::LATE;
+        let e = CameraEntry {
+            status: status::LATE,
+            ..CameraEntry::default()
+        };
         assert_eq!(e.sync_status(), Some(SyncStatus::Late));
     }
 

@@ -103,10 +103,7 @@ fn resolve_iceoryx2_config(
     read: ConfigReader,
 ) -> Result<(Config, Iceoryx2ConfigSource), TransportError> {
     if let Some(path) = named {
-        return Ok((
-            read(path)?,
-            Iceoryx2ConfigSource::Named(path.to_path_buf()),
-        ));
+        return Ok((read(path)?, Iceoryx2ConfigSource::Named(path.to_path_buf())));
     }
     for path in search {
         if path.exists() {
@@ -260,9 +257,7 @@ pub fn cleanup_stale_resources() -> Result<CleanupReport, TransportError> {
 /// Cleans up dead nodes, then creates a node of this process with the
 /// process's iceoryx2 config; what every publisher and subscriber does
 /// first. Returns the node and what the cleanup removed.
-pub fn open_node(
-    opts: &NodeOptions,
-) -> Result<(Node<IpcService>, CleanupReport), TransportError> {
+pub fn open_node(opts: &NodeOptions) -> Result<(Node<IpcService>, CleanupReport), TransportError> {
     let node_err = |source: Box<dyn std::error::Error + Send + Sync>| TransportError::Node {
         node: opts.name.clone(),
         source,
@@ -308,7 +303,8 @@ mod tests {
     fn no_file_means_iceoryx2s_defaults() {
         let dir = scratch("none");
         let search = [dir.join("a/iceoryx2.toml"), dir.join("b/iceoryx2.toml")];
-        let (config, source) = resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("defaults");
+        let (config, source) =
+            resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("defaults");
         assert_eq!(source, Iceoryx2ConfigSource::Defaults);
         assert_eq!(config, Config::default());
         let _ = std::fs::remove_dir_all(&dir);
@@ -320,21 +316,24 @@ mod tests {
         let (first, second) = (dir.join("first.toml"), dir.join("second.toml"));
         std::fs::write(&second, "[global]\nprefix = \"hvsecond_\"\n").expect("write");
         let search = [first.clone(), second.clone()];
-        let (config, source) = resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("second");
+        let (config, source) =
+            resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("second");
         assert_eq!(source, Iceoryx2ConfigSource::Found(second.clone()));
         assert_eq!(config.global.prefix.to_string(), "hvsecond_");
         // Keys left out keep their defaults.
         assert_eq!(config.defaults, Config::default().defaults);
 
         std::fs::write(&first, "[global]\nprefix = \"hvfirst_\"\n").expect("write");
-        let (config, source) = resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("first");
+        let (config, source) =
+            resolve_iceoryx2_config(None, &search, read_iceoryx2_config).expect("first");
         assert_eq!(source, Iceoryx2ConfigSource::Found(first.clone()));
         assert_eq!(config.global.prefix.to_string(), "hvfirst_");
 
         // A named file beats the search path.
         let named = dir.join("named.toml");
         std::fs::write(&named, "[global]\nprefix = \"hvnamed_\"\n").expect("write");
-        let (config, source) = resolve_iceoryx2_config(Some(&named), &search, read_iceoryx2_config).expect("named");
+        let (config, source) =
+            resolve_iceoryx2_config(Some(&named), &search, read_iceoryx2_config).expect("named");
         assert_eq!(source, Iceoryx2ConfigSource::Named(named.clone()));
         assert_eq!(config.global.prefix.to_string(), "hvnamed_");
         let _ = std::fs::remove_dir_all(&dir);

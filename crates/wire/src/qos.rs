@@ -155,8 +155,8 @@ mod tests {
     fn view_budget_at_qvga_and_vga() {
         let view_header = std::mem::size_of::<crate::ViewHeader>();
         let bytes = |w: u32, h: u32, qos: Qos| {
-            let layout = crate::FusedLayout::new(&[(w, h)], &crate::LayerKind::ALL)
-                .expect("layout");
+            let layout =
+                crate::FusedLayout::new(&[(w, h)], &crate::LayerKind::ALL).expect("layout");
             6 * qos.shared_memory_bytes(layout.total_size(), view_header)
         };
         assert_eq!(Qos::VIEWS.samples(), 5);
