@@ -6,6 +6,8 @@
 //! camera's RGB layer is exactly the fixture JPEG the synchronizer picked,
 //! decoded in this test.
 
+mod python_common;
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -107,6 +109,13 @@ fn demo_subscriber_process_gets_consistent_frames_matching_the_chosen_fixture_jp
     let rig = Rig::load(&fixture.join("rig.toml")).unwrap();
     let out = std::env::temp_dir().join(format!("hv-demo-e2e-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
+    let wall_ns = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos()
+    };
+    let wall_start = wall_ns();
     let mut child = Command::new(env!("CARGO_BIN_EXE_hydraview"))
         .arg("demo")
         .arg("--fixture")
@@ -129,6 +138,7 @@ fn demo_subscriber_process_gets_consistent_frames_matching_the_chosen_fixture_jp
         std::thread::sleep(Duration::from_millis(100));
     };
     assert!(status.success(), "hydraview demo failed: {status}");
+    let wall_end = wall_ns();
 
     let sync = read_sync_csv(&out.join("sync.csv"));
     let log = std::fs::read_to_string(out.join("view.log")).unwrap();
@@ -233,6 +243,34 @@ fn demo_subscriber_process_gets_consistent_frames_matching_the_chosen_fixture_jp
     assert_eq!(&plot[1..4], b"PNG");
     let latency = std::fs::read_to_string(out.join("latency.csv")).unwrap();
     assert!(latency.lines().any(|l| l.starts_with("subscriber,")));
+
+    // The demo's MCAP, read by the independent readers: one cloud per
+    // published fused frame (the published scans are the sync.csv's).
+    let mcap = out.join("hydraview.mcap");
+    assert!(mcap.is_file(), "the demo wrote no {}", mcap.display());
+    let published: std::collections::HashSet<u64> = sync.keys().map(|(scan, _)| *scan).collect();
+    if let Some(py) = python_common::python_with("mcap, rosbags", "mcap rosbags") {
+        let out = Command::new(&py)
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/mcap_recording/check.py"
+            ))
+            .arg(&mcap)
+            .arg("--rig")
+            .arg(fixture.join("rig.toml"))
+            .args(["--frames", &published.len().to_string()])
+            .args(["--wall-start", &wall_start.to_string()])
+            .args(["--wall-end", &wall_end.to_string()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "check.py on the demo's recording failed:\n{}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        eprintln!("demo mcap: {}", String::from_utf8_lossy(&out.stdout).trim());
+    }
     eprintln!(
         "demo e2e: {} frames, {matched} images matched, {missing} missing",
         lines.len()

@@ -354,3 +354,77 @@ fn a_file_that_is_no_recording_is_refused_with_the_reason() {
     let e = pipeline::import_mcap(&fused_only, &rig, &out.join("y")).unwrap_err();
     assert!(e.to_string().contains("raw_inputs"), "{e}");
 }
+
+/// `hydraview run` with both sources `"mcap"`: the daemon replays a
+/// recording's raw inputs, and refuses half a recording as a config error.
+#[test]
+fn the_daemon_replays_an_mcap_recording() {
+    let out = scratch("daemon-replay");
+    let path = out.join("rec.mcap");
+    let mut config = fast_config("daemon-src");
+    config.ros.mcap = Some(McapConfig::new(path.to_string_lossy().into_owned()));
+    let original = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
+
+    let rig = fixture().join("rig.toml");
+    let write = |name: &str, camera_source: &str| {
+        let text = format!(
+            "rig = \"{rig}\"\n[lidar_input]\nsource = \"mcap\"\npath = \"{mcap}\"\npace = \"fast\"\n\
+             [camera_input]\n{camera_source}\n[transport]\nprefix = \"hv-mcap-run-{pid}-{name}\"\n",
+            rig = rig.display(),
+            mcap = path.display(),
+            pid = std::process::id(),
+        );
+        let p = out.join(format!("{name}.toml"));
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let good = write(
+        "good",
+        &format!(
+            "source = \"mcap\"\npath = \"{}\"\npace = \"fast\"",
+            path.display()
+        ),
+    );
+    let run = Command::new(env!("CARGO_BIN_EXE_hydraview"))
+        .args(["run", "--config"])
+        .arg(&good)
+        .env("RUST_LOG", "info")
+        .env("TMPDIR", &out)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "hydraview run failed:\n{stderr}");
+    let published: u64 = stderr
+        .lines()
+        .find_map(|l| {
+            let (_, rest) = l.split_once("run ended after")?;
+            let (head, _) = rest.split_once(" published")?;
+            head.rsplit(' ').next()?.parse().ok()
+        })
+        .unwrap_or_else(|| panic!("no final summary:\n{stderr}"));
+    assert_eq!(published, original.counters.published, "{stderr}");
+    assert!(stderr.contains("ready to replay"), "{stderr}");
+    // The imported inputs are removed when the daemon ends.
+    let left: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with("hydraview-replay-")
+        })
+        .collect();
+    assert!(left.is_empty(), "replay directory left behind: {left:?}");
+
+    let half = write("half", "source = \"v4l2\"");
+    let run = Command::new(env!("CARGO_BIN_EXE_hydraview"))
+        .args(["run", "--config"])
+        .arg(&half)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(stderr.contains("camera_input.source"), "{stderr}");
+}

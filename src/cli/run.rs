@@ -85,10 +85,12 @@ fn describe(c: &DaemonConfig) -> String {
             sensor.map_or(String::new(), |s| format!(" from {s}"))
         ),
         LidarInput::Pcap { path, pace } => format!("pcap {} ({pace:?})", path.display()),
+        LidarInput::Mcap { path, pace } => format!("mcap {} ({pace:?})", path.display()),
     };
     let cameras = match &c.cameras {
         CameraInput::V4l2 => "v4l2".to_string(),
         CameraInput::Recording { dir, pace } => format!("recording {} ({pace:?})", dir.display()),
+        CameraInput::Mcap { path, pace } => format!("mcap {} ({pace:?})", path.display()),
     };
     let names: Vec<&str> = c.rig.cameras.iter().map(|c| c.name.as_str()).collect();
     format!(
@@ -136,11 +138,23 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
             },
             None,
         ),
+        // Replayed from what `import_replay` writes.
+        LidarInput::Mcap { pace, .. } => (
+            LidarSource::Pcap {
+                path: replay_dir().join("lidar.pcap"),
+                rate: rate(*pace),
+            },
+            None,
+        ),
     };
     let cameras = match &c.cameras {
         CameraInput::V4l2 => CameraSource::V4l2,
         CameraInput::Recording { dir, pace } => CameraSource::Recording {
             dir: dir.clone(),
+            rate: rate(*pace),
+        },
+        CameraInput::Mcap { pace, .. } => CameraSource::Recording {
+            dir: replay_dir().join("cameras"),
             rate: rate(*pace),
         },
     };
@@ -193,6 +207,7 @@ async fn daemon(
     if let Some(w) = watchdog {
         tracing::info!("systemd watchdog: {:.1}s", w.as_secs_f64());
     }
+    let _replay = import_replay(&config)?;
     let pipeline_config = pipeline_config(&config, watchdog);
 
     let start = Instant::now();
@@ -304,6 +319,54 @@ fn send(notifier: Option<&Notifier>, states: &[NotifyState]) {
             tracing::warn!("{e}");
         }
     }
+}
+
+/// Where a replayed MCAP recording's raw inputs are written for the
+/// replay: the service's state directory under systemd (`STATE_DIRECTORY`,
+/// the one place its sandbox lets it write), else the temp directory; one
+/// per process.
+fn replay_dir() -> PathBuf {
+    let base = std::env::var_os("STATE_DIRECTORY")
+        .and_then(|v| {
+            v.to_string_lossy()
+                .split(':')
+                .next()
+                .filter(|s| !s.is_empty())
+                .map(PathBuf::from)
+        })
+        .unwrap_or_else(std::env::temp_dir);
+    base.join(format!("hydraview-replay-{}", std::process::id()))
+}
+
+/// Removes the imported replay when the daemon ends.
+struct ReplayDir(PathBuf);
+
+impl Drop for ReplayDir {
+    fn drop(&mut self) {
+        if let Err(e) = std::fs::remove_dir_all(&self.0) {
+            tracing::warn!("removing {}: {e}", self.0.display());
+        }
+    }
+}
+
+/// For `source = "mcap"`: the recording's raw inputs written out where
+/// [`pipeline_config`] replays them from.
+fn import_replay(config: &DaemonConfig) -> anyhow::Result<Option<ReplayDir>> {
+    let LidarInput::Mcap { path, .. } = &config.lidar else {
+        return Ok(None);
+    };
+    let dir = ReplayDir(replay_dir());
+    let started = Instant::now();
+    let imported = hydraview::pipeline::import_mcap(path, &config.rig, &dir.0)
+        .with_context(|| format!("replaying {}", path.display()))?;
+    tracing::info!(
+        "{}: {} packets and {} frames ready to replay ({:.1} s)",
+        path.display(),
+        imported.packets,
+        imported.frames.iter().sum::<u64>(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(Some(dir))
 }
 
 fn log_final(s: &Summary) {

@@ -62,6 +62,7 @@ struct LidarInputSection {
 struct CameraInputSection {
     source: Option<String>,
     dir: Option<String>,
+    path: Option<String>,
     pace: Option<String>,
 }
 
@@ -321,6 +322,37 @@ impl ConfigFile {
                 ));
             }
         }
+        // A recording's raw inputs are replayed together: both sources from
+        // the same file, or neither.
+        match (&lidar, &cameras) {
+            (LidarInput::Mcap { path: a, pace: pa }, CameraInput::Mcap { path: b, pace: pb }) => {
+                if a != b {
+                    return Err(ctx.err(
+                        "camera_input.path",
+                        "must name the same recording as lidar_input.path",
+                    ));
+                }
+                if pa != pb {
+                    return Err(ctx.err(
+                        "camera_input.pace",
+                        "must equal lidar_input.pace when both sources are replayed",
+                    ));
+                }
+            }
+            (LidarInput::Mcap { .. }, _) => {
+                return Err(ctx.err(
+                    "camera_input.source",
+                    "must be \"mcap\" too when lidar_input.source = \"mcap\" (one recording replays both)",
+                ))
+            }
+            (_, CameraInput::Mcap { .. }) => {
+                return Err(ctx.err(
+                    "lidar_input.source",
+                    "must be \"mcap\" too when camera_input.source = \"mcap\" (one recording replays both)",
+                ))
+            }
+            _ => {}
+        }
         let workers = workers(&ctx, self.pipeline.workers)?;
         let reorder_packets = match self.pipeline.reorder_packets {
             None => DEFAULT_REORDER_PACKETS,
@@ -540,9 +572,32 @@ fn lidar_input(ctx: &Ctx, s: LidarInputSection) -> Result<LidarInput, ConfigErro
                 pace: ctx.pace("lidar_input.pace", s.pace.as_deref())?,
             })
         }
+        "mcap" => {
+            reject_keys(
+                ctx,
+                "lidar_input",
+                "mcap",
+                &[
+                    ("bind", s.bind.is_some()),
+                    ("port", s.port.is_some()),
+                    ("sensor", s.sensor.is_some()),
+                    ("recv_buffer_bytes", s.recv_buffer_bytes.is_some()),
+                ],
+            )?;
+            let p = s.path.as_deref().ok_or_else(|| {
+                ctx.err(
+                    "lidar_input.path",
+                    "missing: source = \"mcap\" needs the recording",
+                )
+            })?;
+            Ok(LidarInput::Mcap {
+                path: ctx.existing_file("lidar_input.path", p)?,
+                pace: ctx.pace("lidar_input.pace", s.pace.as_deref())?,
+            })
+        }
         other => Err(ctx.err(
             "lidar_input.source",
-            format!("`{other}` is not a LiDAR source; use \"udp\" or \"pcap\""),
+            format!("`{other}` is not a LiDAR source; use \"udp\", \"pcap\" or \"mcap\""),
         )),
     }
 }
@@ -554,9 +609,26 @@ fn camera_input(ctx: &Ctx, s: CameraInputSection, rig: &Rig) -> Result<CameraInp
                 ctx,
                 "camera_input",
                 "v4l2",
-                &[("dir", s.dir.is_some()), ("pace", s.pace.is_some())],
+                &[
+                    ("dir", s.dir.is_some()),
+                    ("path", s.path.is_some()),
+                    ("pace", s.pace.is_some()),
+                ],
             )?;
             Ok(CameraInput::V4l2)
+        }
+        "mcap" => {
+            reject_keys(ctx, "camera_input", "mcap", &[("dir", s.dir.is_some())])?;
+            let p = s.path.as_deref().ok_or_else(|| {
+                ctx.err(
+                    "camera_input.path",
+                    "missing: source = \"mcap\" needs the recording",
+                )
+            })?;
+            Ok(CameraInput::Mcap {
+                path: ctx.existing_file("camera_input.path", p)?,
+                pace: ctx.pace("camera_input.pace", s.pace.as_deref())?,
+            })
         }
         "recording" => {
             let d = s.dir.as_deref().ok_or_else(|| {
@@ -586,7 +658,7 @@ fn camera_input(ctx: &Ctx, s: CameraInputSection, rig: &Rig) -> Result<CameraInp
         }
         other => Err(ctx.err(
             "camera_input.source",
-            format!("`{other}` is not a camera source; use \"v4l2\" or \"recording\""),
+            format!("`{other}` is not a camera source; use \"v4l2\", \"recording\" or \"mcap\""),
         )),
     }
 }

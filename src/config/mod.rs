@@ -128,6 +128,14 @@ pub enum LidarInput {
         /// Replay pace.
         pace: Pace,
     },
+    /// The raw inputs of a HydraView MCAP recording (`source = "mcap"`),
+    /// with [`CameraInput::Mcap`] of the same file.
+    Mcap {
+        /// The recording (resolved, exists).
+        path: PathBuf,
+        /// Replay pace.
+        pace: Pace,
+    },
 }
 
 /// The `[camera_input]` section.
@@ -140,6 +148,14 @@ pub enum CameraInput {
     Recording {
         /// The directory (resolved, exists, holds every camera).
         dir: PathBuf,
+        /// Replay pace.
+        pace: Pace,
+    },
+    /// The frames of a HydraView MCAP recording (`source = "mcap"`), with
+    /// [`LidarInput::Mcap`] of the same file.
+    Mcap {
+        /// The recording (resolved, exists).
+        path: PathBuf,
         /// Replay pace.
         pace: Pace,
     },
