@@ -55,6 +55,18 @@ fn fast_config(tag: &str) -> PipelineConfig {
     config
 }
 
+/// The fused frames published, from `hydraview run`'s final summary.
+fn published_in(stderr: &str) -> u64 {
+    stderr
+        .lines()
+        .find_map(|l| {
+            let (_, rest) = l.split_once("run ended after")?;
+            let (head, _) = rest.split_once(" published")?;
+            head.rsplit(' ').next()?.parse().ok()
+        })
+        .unwrap_or_else(|| panic!("no final summary:\n{stderr}"))
+}
+
 fn wall_ns() -> u128 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -259,14 +271,7 @@ fn a_full_disk_stops_the_recording_not_the_daemon() {
         stderr.contains("No space left on device"),
         "the OS's reason is not in the log:\n{stderr}"
     );
-    let published: u64 = stderr
-        .lines()
-        .find_map(|l| {
-            let (_, rest) = l.split_once("run ended after")?;
-            let (head, _) = rest.split_once(" published")?;
-            head.rsplit(' ').next()?.parse().ok()
-        })
-        .unwrap_or_else(|| panic!("no final summary:\n{stderr}"));
+    let published = published_in(&stderr);
     assert!(
         published > 10,
         "only {published} frames published:\n{stderr}"
@@ -395,14 +400,7 @@ fn the_daemon_replays_an_mcap_recording() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "hydraview run failed:\n{stderr}");
-    let published: u64 = stderr
-        .lines()
-        .find_map(|l| {
-            let (_, rest) = l.split_once("run ended after")?;
-            let (head, _) = rest.split_once(" published")?;
-            head.rsplit(' ').next()?.parse().ok()
-        })
-        .unwrap_or_else(|| panic!("no final summary:\n{stderr}"));
+    let published = published_in(&stderr);
     assert_eq!(published, original.counters.published, "{stderr}");
     assert!(stderr.contains("ready to replay"), "{stderr}");
     // The imported inputs are removed when the daemon ends.

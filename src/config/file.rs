@@ -550,56 +550,49 @@ fn lidar_input(ctx: &Ctx, s: LidarInputSection) -> Result<LidarInput, ConfigErro
             })
         }
         "pcap" => {
-            reject_keys(
-                ctx,
-                "lidar_input",
-                "pcap",
-                &[
-                    ("bind", s.bind.is_some()),
-                    ("port", s.port.is_some()),
-                    ("sensor", s.sensor.is_some()),
-                    ("recv_buffer_bytes", s.recv_buffer_bytes.is_some()),
-                ],
-            )?;
-            let p = s.path.as_deref().ok_or_else(|| {
-                ctx.err(
-                    "lidar_input.path",
-                    "missing: source = \"pcap\" needs the capture file",
-                )
-            })?;
-            Ok(LidarInput::Pcap {
-                path: ctx.existing_file("lidar_input.path", p)?,
-                pace: ctx.pace("lidar_input.pace", s.pace.as_deref())?,
-            })
+            let (path, pace) = replayed_file(ctx, &s, "pcap", "the capture file")?;
+            Ok(LidarInput::Pcap { path, pace })
         }
         "mcap" => {
-            reject_keys(
-                ctx,
-                "lidar_input",
-                "mcap",
-                &[
-                    ("bind", s.bind.is_some()),
-                    ("port", s.port.is_some()),
-                    ("sensor", s.sensor.is_some()),
-                    ("recv_buffer_bytes", s.recv_buffer_bytes.is_some()),
-                ],
-            )?;
-            let p = s.path.as_deref().ok_or_else(|| {
-                ctx.err(
-                    "lidar_input.path",
-                    "missing: source = \"mcap\" needs the recording",
-                )
-            })?;
-            Ok(LidarInput::Mcap {
-                path: ctx.existing_file("lidar_input.path", p)?,
-                pace: ctx.pace("lidar_input.pace", s.pace.as_deref())?,
-            })
+            let (path, pace) = replayed_file(ctx, &s, "mcap", "the recording")?;
+            Ok(LidarInput::Mcap { path, pace })
         }
         other => Err(ctx.err(
             "lidar_input.source",
             format!("`{other}` is not a LiDAR source; use \"udp\", \"pcap\" or \"mcap\""),
         )),
     }
+}
+
+/// `[lidar_input]` of a replayed file: its `path` and `pace`, and none of
+/// the live socket's keys.
+fn replayed_file(
+    ctx: &Ctx,
+    s: &LidarInputSection,
+    source: &str,
+    what: &str,
+) -> Result<(PathBuf, Pace), ConfigError> {
+    reject_keys(
+        ctx,
+        "lidar_input",
+        source,
+        &[
+            ("bind", s.bind.is_some()),
+            ("port", s.port.is_some()),
+            ("sensor", s.sensor.is_some()),
+            ("recv_buffer_bytes", s.recv_buffer_bytes.is_some()),
+        ],
+    )?;
+    let p = s.path.as_deref().ok_or_else(|| {
+        ctx.err(
+            "lidar_input.path",
+            format!("missing: source = \"{source}\" needs {what}"),
+        )
+    })?;
+    Ok((
+        ctx.existing_file("lidar_input.path", p)?,
+        ctx.pace("lidar_input.pace", s.pace.as_deref())?,
+    ))
 }
 
 fn camera_input(ctx: &Ctx, s: CameraInputSection, rig: &Rig) -> Result<CameraInput, ConfigError> {

@@ -37,35 +37,43 @@ fn packets(n: u64) -> Vec<(PacketInfo, Vec<Point>)> {
         .collect()
 }
 
+/// A fresh assembler watching `sectors`, fed `stream` `copies` times
+/// over (device time stepping back at each seam), draining every sweep and
+/// scan; the points seen.
+fn assemble(stream: &[(PacketInfo, Vec<Point>)], sectors: &[(f32, f32)], copies: usize) -> usize {
+    let mut a = ScanAssembler::new(ScanConfig::default()).expect("config");
+    for &(lo, hi) in sectors {
+        a.register_sector(lo, hi).expect("sector");
+    }
+    let mut buf = Vec::new();
+    let mut n = 0usize;
+    for _ in 0..copies {
+        for (info, pts) in stream {
+            a.push(info, pts);
+            while let Some(e) = a.poll_sector_swept() {
+                n += a.swept_points_into(&e, &mut buf).unwrap_or(0);
+            }
+            while let Some(s) = a.poll_scan() {
+                n += s.points.len();
+                a.recycle(s);
+            }
+        }
+    }
+    n
+}
+
 fn bench(c: &mut Criterion) {
     let stream = packets(750);
     let mut g = c.benchmark_group("scan_assembler");
     g.throughput(Throughput::Elements(stream.len() as u64));
     g.bench_function("push_750_packets_10_revolutions", |b| {
-        b.iter(|| {
-            let mut a = ScanAssembler::new(ScanConfig::default()).expect("config");
-            for (lo, hi) in [
-                (30.0, 90.0),
-                (-30.0, 30.0),
-                (-100.0, -40.0),
-                (150.0, -150.0),
-            ] {
-                a.register_sector(lo, hi).expect("sector");
-            }
-            let mut buf = Vec::new();
-            let mut n = 0usize;
-            for (info, pts) in &stream {
-                a.push(info, pts);
-                while let Some(e) = a.poll_sector_swept() {
-                    n += a.swept_points_into(&e, &mut buf).unwrap_or(0);
-                }
-                while let Some(s) = a.poll_scan() {
-                    n += s.points.len();
-                    a.recycle(s);
-                }
-            }
-            n
-        })
+        let sectors = [
+            (30.0, 90.0),
+            (-30.0, 30.0),
+            (-100.0, -40.0),
+            (150.0, -150.0),
+        ];
+        b.iter(|| assemble(&stream, &sectors, 1))
     });
     g.finish();
 
@@ -78,25 +86,7 @@ fn bench(c: &mut Criterion) {
     for copies in [1usize, 10] {
         g.throughput(Throughput::Elements((one.len() * copies) as u64));
         g.bench_function(format!("push_{copies}_copies_of_150_packets"), |b| {
-            b.iter(|| {
-                let mut a = ScanAssembler::new(ScanConfig::default()).expect("config");
-                a.register_sector(-30.0, 30.0).expect("sector");
-                let mut buf = Vec::new();
-                let mut n = 0usize;
-                for _ in 0..copies {
-                    for (info, pts) in &one {
-                        a.push(info, pts);
-                        while let Some(e) = a.poll_sector_swept() {
-                            n += a.swept_points_into(&e, &mut buf).unwrap_or(0);
-                        }
-                        while let Some(s) = a.poll_scan() {
-                            n += s.points.len();
-                            a.recycle(s);
-                        }
-                    }
-                }
-                n
-            })
+            b.iter(|| assemble(&one, &[(-30.0, 30.0)], copies))
         });
     }
     g.finish();
