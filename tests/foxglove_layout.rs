@@ -63,7 +63,10 @@ fn the_shipped_layout_names_only_published_topics_and_every_camera() {
             }
         }
         for t in &named {
-            assert!(published.contains(t), "panel {id} names `{t}`, which nothing publishes");
+            assert!(
+                published.contains(t),
+                "panel {id} names `{t}`, which nothing publishes"
+            );
         }
         if let Some(img) = cfg["imageMode"]["imageTopic"].as_str() {
             let cam = topics
@@ -85,5 +88,8 @@ fn the_shipped_layout_names_only_published_topics_and_every_camera() {
     collect_leaves(&layout["layout"], &mut placed);
     let placed: BTreeSet<String> = placed.into_iter().collect();
     let configured: BTreeSet<String> = panels.keys().cloned().collect();
-    assert_eq!(placed, configured, "the layout tree places the configured panels");
+    assert_eq!(
+        placed, configured,
+        "the layout tree places the configured panels"
+    );
 }

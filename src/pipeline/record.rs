@@ -47,8 +47,10 @@ pub(super) enum RecordItem {
         camera: usize,
         /// As captured (a replay's recording clock).
         meta: FrameMeta,
-        /// Exposure midpoint and arrival on the pipeline's clock.
+        /// Exposure midpoint on the pipeline's clock (a replay's stamps
+        /// shifted as the synchronizer sees them).
         time_ns: u64,
+        /// When the camera task dequeued it (CLOCK_MONOTONIC of this host).
         arrival_ns: u64,
         bytes: Vec<u8>,
     },

@@ -325,7 +325,8 @@ fn spawn_camera(
                         let _ = rec.send(RecordItem::Frame {
                             camera,
                             time_ns: sources::shift(meta.time_ns, shift_ns),
-                            arrival_ns: sources::shift(meta.arrival_ns, shift_ns),
+                            // Dequeued on this host, now: on the pipeline clock already.
+                            arrival_ns: meta.arrival_ns,
                             meta,
                             bytes: bytes.clone(),
                         });
