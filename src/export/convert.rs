@@ -29,9 +29,8 @@ pub fn velodyne_points(points: &[Point], scan_start_ns: u64, out: &mut Vec<Velod
 }
 
 /// A fused frame's colored points for `points_colored`, appended to `out`
-/// (cleared first).
+/// (one camera's cloud after another's).
 pub fn colored_points(points: &[ColoredPoint], out: &mut Vec<RosColoredPoint>) {
-    out.clear();
     out.extend(points.iter().map(|p| RosColoredPoint {
         x: p.x,
         y: p.y,

@@ -240,10 +240,14 @@ impl RosOutput {
         })
     }
 
-    /// Whether some sink takes `topic` now (no encoding otherwise).
+    /// Whether some sink takes the next `topic` message now (no encoding
+    /// otherwise). A recording that could not start counts the message it
+    /// would have taken as dropped here, without it being encoded.
     fn wanted(&self, topic: Topic) -> bool {
+        if self.mcap_failed {
+            self.stats.bump(Counter::mcap_dropped);
+        }
         self.mcap.is_some()
-            || self.mcap_failed
             || self.live.as_ref().is_some_and(|l| {
                 l.channels
                     .get(topic.0)
@@ -256,9 +260,6 @@ impl RosOutput {
             if let Some(&c) = live.channels.get(topic.0) {
                 live.server.publish(c, stamp_utc_ns, &data);
             }
-        }
-        if self.mcap_failed {
-            self.stats.bump(Counter::mcap_dropped);
         }
         let Some(mcap) = self.mcap.as_mut() else {
             return;
@@ -331,10 +332,8 @@ impl RosOutput {
         if self.wanted(self.points_colored) {
             let mut colored = std::mem::take(&mut self.colored);
             colored.clear();
-            let mut part = Vec::new();
             for c in clouds {
-                export::colored_points(c, &mut part);
-                colored.extend_from_slice(&part);
+                export::colored_points(c, &mut colored);
             }
             let mut buf = Vec::new();
             encode_colored_cloud(&Header::new(scan_utc, LIDAR_FRAME), &colored, &mut buf);
