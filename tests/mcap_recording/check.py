@@ -54,7 +54,7 @@ def jpeg_size(data):
                 if img is None or img.shape[:2] != (h, w):
                     fail("OpenCV could not decode the JPEG to its header size")
             except ImportError:
-                pass
+                print("note: OpenCV absent: JPEG size read from its header only", file=sys.stderr)
             return w, h
         i += 2 + length
     fail("JPEG without SOF")
