@@ -9,7 +9,6 @@
 use std::sync::{Arc, Mutex};
 
 use velodyne::stream::{LidarStream, ProductMismatch};
-use velodyne::udp::Receiver;
 
 use super::ratelimit::{RateLimit, LOG_INTERVAL_NS};
 use super::stats::Counters;
@@ -62,18 +61,6 @@ pub struct LidarCounters {
 }
 
 impl LidarCounters {
-    /// The counters of `receiver` and `stream` now.
-    pub fn collect(receiver: &Receiver, stream: &mut LidarStream) -> LidarCounters {
-        let r = receiver.stats();
-        LidarCounters {
-            received: r.received,
-            foreign: r.foreign,
-            kernel_drops: r.kernel_drops,
-            truncated: r.truncated,
-            ..LidarCounters::of_stream(stream)
-        }
-    }
-
     /// The counters of `stream` alone (packets fed to it without a
     /// socket: the receiver's counters stay 0).
     pub fn of_stream(stream: &mut LidarStream) -> LidarCounters {

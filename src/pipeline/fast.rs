@@ -19,26 +19,19 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use camera::{FrameRing, Recording};
-use crossbeam_channel::Receiver;
-use velodyne::stream::LidarStream;
 use velodyne::udp::monotonic_ns;
 
-use super::accounting::{LidarCounters, LidarSlot};
-use super::channels::{bounded, Overflow};
-use super::clocked::ClockedStage;
-use super::fuse_stage::{FuseJob, FuseSetup, FuseStage};
+use super::accounting::LidarSlot;
+use super::core::PipelineCore;
+use super::fuse_stage::{FuseSetup, FuseStage};
+use super::outputs::Outputs;
 use super::ros_output::{RawInputs, RosOutput};
 use super::runner::{open_transport, Running};
-use super::sources::{self, FrameMsg, ReplayClock};
+use super::sources::{self, ReplayClock};
 use super::stats::{Counter, PipelineStats};
-use super::sync_stage::SyncStage;
-use super::view_stage::{register_sectors, SectorMsg, ViewParts, ViewStage};
+use super::view_output::ViewOutput;
 use super::{CameraSource, EventSender, LidarSource, PipelineConfig, PipelineError};
 use crate::sync::FrameStamp;
-
-/// Scans whose jobs may wait between two events; far more than one event
-/// can finish (the queue is drained after every event).
-const JOB_QUEUE: usize = 64;
 
 /// One camera's recording and where its frames go.
 struct CameraReplay {
@@ -62,49 +55,13 @@ struct FastReplay {
     packets: sources::CapturePackets,
     cameras: Vec<CameraReplay>,
     clock: ReplayClock,
-    stream: LidarStream,
-    /// Camera of each registered sector; empty without views.
-    sector_cameras: Vec<usize>,
+    core: PipelineCore,
     stats: Arc<PipelineStats>,
     stop: Arc<AtomicBool>,
     last_packet_ns: Arc<AtomicU64>,
     counters: LidarSlot,
     /// The raw-input recorder, if the inputs are recorded.
     raw: Option<RawInputs>,
-}
-
-/// The stages after the synchronizer: the views (which fuse the scans
-/// too) or the fuse stage alone.
-enum Downstream<'p> {
-    Views(Box<ViewStage<'p>>),
-    Fuse(Box<FuseStage<'p>>),
-}
-
-impl Downstream<'_> {
-    fn on_sector(&mut self, msg: SectorMsg, now: u64) {
-        if let Downstream::Views(v) = self {
-            v.on_input(msg, now);
-        }
-    }
-
-    fn on_frame(&mut self, msg: FrameMsg) {
-        if let Downstream::Views(v) = self {
-            ClockedStage::on_frame(v.as_mut(), msg);
-        }
-    }
-
-    fn poll(&mut self, now: u64) {
-        if let Downstream::Views(v) = self {
-            ClockedStage::poll(v.as_mut(), now);
-        }
-    }
-
-    fn on_job(&mut self, job: FuseJob) {
-        match self {
-            Downstream::Views(v) => v.on_job(job),
-            Downstream::Fuse(f) => f.handle(job),
-        }
-    }
 }
 
 /// Sets up an as-fast-as-possible replay and starts its thread.
@@ -164,28 +121,13 @@ pub(super) fn start(
     }
     let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();
     let views = if config.stream_views {
-        let parts = ViewParts::new(&config, &layout, &rings)?;
-        shared_memory_bytes += parts.shared_memory_bytes;
-        Some(parts)
+        let views = ViewOutput::new(&config, &layout, &rings, stats.clone())?;
+        shared_memory_bytes += views.shared_memory_bytes;
+        Some(views)
     } else {
         None
     };
-    let mut stream = LidarStream::new(sources::stream_config(rig, config.reorder_packets)?)
-        .map_err(|e| PipelineError::Config {
-            field: "rig.lidar",
-            reason: e.to_string(),
-        })?;
-    let sector_cameras = match &views {
-        Some(v) => register_sectors(&v.rois, &mut stream)?,
-        None => Vec::new(),
-    };
-    let (job_tx, job_rx) = bounded(
-        JOB_QUEUE,
-        Overflow::DropOldest,
-        stats.clone(),
-        Counter::jobs_dropped,
-    );
-    let sync = SyncStage::for_pipeline(&config, job_tx, stats.clone())?;
+    let core = PipelineCore::new(&config, stats.clone())?;
     let ros = RosOutput::for_pipeline(&config, &stats);
     let raw = ros.as_ref().and_then(RosOutput::raw_inputs);
     let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone(), ros);
@@ -195,34 +137,23 @@ pub(super) fn start(
         packets: capture.packets()?,
         cameras,
         clock,
-        stream,
-        sector_cameras,
+        core,
         stats: stats.clone(),
         stop,
         last_packet_ns: last_packet_ns.clone(),
         counters: counters.clone(),
         raw,
     };
-    let (sync_config, delay_ns) = (config.sync, config.lidar_delay_ns);
     let (done_tx, done) = tokio::sync::oneshot::channel();
-    let view_stats = stats.clone();
     let thread = sources::spawn("hv-replay-fast", move || {
-        let fuse = FuseStage::new(&publishers, setup);
-        let down = match views {
-            Some(parts) => Downstream::Views(Box::new(parts.into_stage(
-                &sync_config,
-                delay_ns,
-                view_stats,
-                Some(fuse),
-            ))),
-            None => Downstream::Fuse(Box::new(fuse)),
-        };
-        replay.run(sync, down, job_rx);
+        let outputs = Outputs::new(views, FuseStage::new(&publishers, setup));
+        replay.run(outputs);
         let _ = done_tx.send(());
     })?;
     let (camera_stop, _) = tokio::sync::watch::channel(false);
     Ok(Running {
         threads: vec![("hv-replay-fast", thread)],
+        core_task: None,
         camera_tasks: Vec::new(),
         camera_stop,
         done,
@@ -259,11 +190,11 @@ impl FastReplay {
         }
     }
 
-    fn run(mut self, mut sync: SyncStage, mut down: Downstream<'_>, jobs: Receiver<FuseJob>) {
+    fn run(mut self, mut outputs: Outputs<'_>) {
         let mut ahead = self.read_packet();
         let mut seqs = vec![0u64; self.cameras.len()];
         let mut bytes = Vec::new();
-        let mut product_watch = super::accounting::ProductWatch::default();
+        let mut scans_seen = 0;
         while !self.stop.load(Ordering::Relaxed) {
             let mut next: Option<(u64, Next)> = ahead.map(|t| (t, Next::Packet));
             for (c, cam) in self.cameras.iter().enumerate() {
@@ -278,23 +209,23 @@ impl FastReplay {
             };
             let now = self.clock.map(t_rec);
             // Everything due before this input is decided without it.
-            sync.poll(now);
-            down.poll(now);
-            for job in jobs.try_iter() {
-                down.on_job(job);
+            self.core.handle_timeout(now);
+            while let Some(out) = self.core.poll_output() {
+                outputs.handle(out);
             }
             match which {
                 Next::Packet => {
-                    self.stats.bump(Counter::packets);
                     self.last_packet_ns.store(monotonic_ns(), Ordering::Relaxed);
                     if let Some(raw) = self.raw.as_mut() {
                         raw.packet(now, self.packets.payload());
                     }
-                    if self.stream.push(self.packets.payload(), now).is_err() {
-                        self.stats.bump(Counter::bad_packets);
+                    self.core.on_packet(self.packets.payload(), now);
+                    // Once a scan, as the real-time shell does once a batch.
+                    let scans = self.core.scans();
+                    if scans != scans_seen {
+                        scans_seen = scans;
+                        super::accounting::store(&self.counters, self.core.lidar_counters());
                     }
-                    product_watch.check(&self.stream, now);
-                    self.forward(&mut sync, &mut down, now);
                     ahead = self.read_packet();
                 }
                 Next::Frame(c) => {
@@ -316,44 +247,14 @@ impl FastReplay {
                     }
                     cam.ring.push(meta, &bytes);
                     self.stats.camera_frame(c);
-                    let msg = FrameMsg {
-                        camera: c,
-                        stamp: FrameStamp { seq, time_ns },
-                    };
-                    down.on_frame(msg);
-                    sync.on_frame(msg);
+                    self.core.on_frame(c, FrameStamp { seq, time_ns });
                 }
             }
         }
-        self.stream.flush();
-        self.forward(&mut sync, &mut down, u64::MAX);
-        sync.poll(u64::MAX);
-        down.poll(u64::MAX);
-        for job in jobs.try_iter() {
-            down.on_job(job);
+        self.core.finish();
+        while let Some(out) = self.core.poll_output() {
+            outputs.handle(out);
         }
-        super::accounting::store(&self.counters, LidarCounters::of_stream(&mut self.stream));
-    }
-
-    /// Hands the stream's swept sectors and finished scans on.
-    fn forward(&mut self, sync: &mut SyncStage, down: &mut Downstream<'_>, now: u64) {
-        if !self.sector_cameras.is_empty() {
-            sources::drain_sectors(&mut self.stream, &self.sector_cameras, |msg| {
-                down.on_sector(msg, now);
-                true
-            });
-        }
-        let mut scans = false;
-        while let Some(scan) = self.stream.poll_scan() {
-            self.stats.bump(Counter::scans);
-            // At the end (`now` = MAX) a flushed scan is taken at its end.
-            let at = if now == u64::MAX { scan.end_ns } else { now };
-            sync.on_scan(scan, at);
-            scans = true;
-        }
-        // Once a scan, as the real-time LiDAR thread does once a batch.
-        if scans {
-            super::accounting::store(&self.counters, LidarCounters::of_stream(&mut self.stream));
-        }
+        super::accounting::store(&self.counters, self.core.lidar_counters());
     }
 }

@@ -20,12 +20,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use camera::FrameRing;
-use crossbeam_channel::Receiver;
 use velodyne::scan::Scan;
 use velodyne::udp::monotonic_ns;
-
-use super::ros_output::RosOutput;
 use velodyne::Point;
+
+use super::cameras::CameraCtx;
+use super::messages::FuseJob;
+use super::ros_output::RosOutput;
 
 use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
 use super::stats::{Counter, PipelineStats, Stage};
@@ -34,59 +35,8 @@ use crate::fusion::{
     fuse_camera_indexed, CameraLayersMut, CloudOut, ColoredPoint, DepthClear, FuseOptions,
     SectorIndex,
 };
-use crate::projection::CameraModel;
-use crate::roi::Roi;
 use crate::sync::{SyncDecision, SyncStatus};
 use crate::transport::{FusedPublisher, FusedSample, PointsPublisher, TransportError};
-
-/// One scan with its decisions.
-pub(super) struct FuseJob {
-    pub scan: Scan,
-    pub decisions: Vec<SyncDecision>,
-    /// When the synchronizer had decided every camera (monotonic ns).
-    pub decided_ns: u64,
-}
-
-/// Per-camera fixed inputs.
-pub(super) struct CameraCtx {
-    pub model: CameraModel,
-    pub roi: Roi,
-    pub ring: Arc<FrameRing>,
-}
-
-impl CameraCtx {
-    /// One per camera of `rig`, its frames in `rings`.
-    pub fn for_rig(rig: &crate::rig::Rig, rings: &[Arc<FrameRing>]) -> Vec<CameraCtx> {
-        rig.cameras
-            .iter()
-            .zip(rings)
-            .map(|(c, ring)| CameraCtx {
-                model: CameraModel::new(c),
-                roi: Roi::of_camera(c, crate::roi::DEFAULT_DEPTH_M),
-                ring: ring.clone(),
-            })
-            .collect()
-    }
-
-    /// Decodes ring frame `seq` into `rgb` (the JPEG copied to `jpeg`
-    /// first), timed in [`Stage::Decode`].
-    pub fn decode(
-        &self,
-        seq: u64,
-        jpeg: &mut Vec<u8>,
-        rgb: &mut [u8],
-        stats: &PipelineStats,
-    ) -> Result<(), String> {
-        let t0 = Instant::now();
-        let r = self
-            .ring
-            .decode_into(seq, jpeg, rgb)
-            .map(|_| ())
-            .map_err(|e| e.to_string());
-        stats.record(Stage::Decode, t0.elapsed().as_nanos() as u64);
-        r
-    }
-}
 
 /// What is known of one camera's depth layer in one shared-memory sample:
 /// which pixels the last fuse into it wrote, so the next fuse zeroes those
@@ -201,40 +151,6 @@ impl FuseSetup {
     }
 }
 
-/// What the fuse stage is made of, before its thread starts.
-pub(super) struct FuseParts {
-    pub publishers: FusePublishers,
-    pub setup: FuseSetup,
-    /// The synchronized scans.
-    pub jobs: Receiver<FuseJob>,
-    /// Signalled when the stage has processed its last job.
-    pub done: tokio::sync::oneshot::Sender<()>,
-}
-
-impl FuseParts {
-    /// Runs the stage on its own thread (no streaming views): every job's
-    /// frames are decoded at scan end.
-    pub fn spawn_alone(
-        self,
-        threads: &mut Vec<(&'static str, std::thread::JoinHandle<()>)>,
-    ) -> Result<(), super::PipelineError> {
-        threads.push((
-            "hv-fuse",
-            super::sources::spawn("hv-fuse", move || {
-                let FuseParts {
-                    publishers,
-                    setup,
-                    jobs,
-                    done,
-                } = self;
-                FuseStage::new(&publishers, setup).run(jobs);
-                let _ = done.send(());
-            })?,
-        ));
-        Ok(())
-    }
-}
-
 /// A fused sample loaned before its scan is decided, with the frames the
 /// view stage decoded into it.
 struct Pending<'p> {
@@ -311,13 +227,6 @@ impl<'p> FuseStage<'p> {
     pub fn beside_views(mut self) -> Self {
         self.keep_for_views = true;
         self
-    }
-
-    /// Processes jobs until the channel closes.
-    pub fn run(mut self, jobs: Receiver<FuseJob>) {
-        for job in jobs {
-            self.handle(job);
-        }
     }
 
     /// Fuses and publishes one synchronized scan; failures are counted and

@@ -1,24 +1,28 @@
-//! The daemon's pipeline: the only module that owns threads, channels,
-//! sockets, clocks and the iceoryx2 publishers. Everything it calls (LiDAR
-//! stream, synchronizer, fusion) is a pure core fed data and times.
+//! The daemon's pipeline: a sans-IO core (`core.rs`: the LiDAR stream,
+//! the synchronizers, their accounting; fed data and times, asked for
+//! output and its next deadline) and the shells that drive it. Only the
+//! shells own threads, channels, sockets, clocks and the iceoryx2
+//! publishers.
 //!
 //! ```text
-//!  LiDAR source ──packets──▶ [lidar thread] LidarStream ──scans──▶ ┐
-//!   (UDP, or a pcap sent over loopback UDP)                        │ bounded,
-//!  cameras ──V4L2/recording──▶ [tokio] CameraTask → FrameRing      │ drop-oldest
-//!                       └─stamps─▶ [tokio] forwarder ────────────▶ ┤
-//!                                                                  ▼
-//!                        [sync thread] Synchronizer (Algorithm 1) ──jobs──▶
-//!  [fuse thread] loan sample → workers decode the chosen JPEGs straight
-//!  into it and fuse depth/intensity/ring/time → send (+ points cloud)
+//!  real time (runner.rs, realtime.rs):
+//!   LiDAR UDP ─recvmmsg─▶ ┐  [tokio core task]            ┌─views─▶ ┐ [hv-outputs thread]
+//!   (or a pcap sent over  │   PipelineCore:                │ drop-   │  views: decode into the
+//!    loopback UDP)        ├─▶ stream → sectors, scans  ────┤ oldest  ├─▶ fused sample held for
+//!   cameras ─V4L2/rec.─▶  │   synchronizers (deadlines)    │         │  the revolution, fuse,
+//!   [tokio] CameraTask    ┘   handle_timeout/poll_output   └─scans─▶ ┘  send; scans: fuse, send
+//!     → FrameRing ─stamps─▶                                             (+ points, ROS outputs)
+//!
+//!  as fast as possible (fast.rs): one thread merges packets and frames by
+//!  recorded time, feeds the same PipelineCore and runs the same outputs in turn.
 //! ```
 //!
-//! With the streaming views on (the default), the fuse stage runs on the
-//! view thread: the LiDAR thread also sends each camera's swept sector,
-//! the view's frame is decoded into the fused sample held for that
-//! revolution and copied into the `view/<i>` sample, and at scan end only
-//! the frames not decoded yet (the camera whose sector ends after the cut,
-//! or a frame the whole-scan decision chose differently) are decoded.
+//! With the streaming views on (the default), each camera's view leaves
+//! as soon as the sweep has left its sector and its frame is there; its
+//! frame is decoded into the fused sample held for that revolution and
+//! copied into the `view/<i>` sample, and at scan end only the frames not
+//! decoded yet (the camera whose sector ends after the cut, or a frame
+//! the whole-scan decision chose differently) are decoded.
 //!
 //! Call [`run`] with a [`PipelineConfig`], a shutdown future and optionally
 //! a channel for [`PipelineEvent`]s (READY/WATCHDOG/STATUS for systemd, the
@@ -33,19 +37,22 @@
 #![warn(missing_docs)]
 
 mod accounting;
+mod cameras;
 mod channels;
-mod clocked;
+mod core;
 mod fast;
 mod fuse_stage;
 mod mcap_import;
+mod messages;
+mod outputs;
 pub mod ratelimit;
+mod realtime;
 mod record;
 mod ros_output;
 mod runner;
 mod sources;
 pub mod stats;
-mod sync_stage;
-mod view_stage;
+mod view_output;
 
 use std::future::Future;
 use std::net::{IpAddr, SocketAddr};

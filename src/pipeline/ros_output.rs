@@ -35,7 +35,7 @@ use ros2_msgs::velodyne_msgs::{VelodynePacket, VelodyneScan, VELODYNE_PACKET_SIZ
 use ros2_msgs::{CdrEncode, RosMessage};
 use velodyne::scan::Scan;
 
-use super::fuse_stage::CameraCtx;
+use super::cameras::CameraCtx;
 use super::stats::{Counter, PipelineStats};
 use crate::export::{self, Topics, UtcMapping, LIDAR_FRAME};
 use crate::fusion::ColoredPoint;

@@ -11,16 +11,19 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use camera::CameraTask;
-use velodyne::stream::LidarStream;
 use velodyne::udp::monotonic_ns;
 
 use super::channels::{bounded, DropSender, Overflow};
-use super::fuse_stage::{FuseParts, FusePublishers, FuseSetup};
+use super::core::PipelineCore;
+use super::fuse_stage::{FusePublishers, FuseSetup, FuseStage};
+use super::messages::FrameMsg;
+use super::outputs::Outputs;
+use super::realtime::CoreTask;
 use super::record::{RecordItem, Recorder};
 use super::ros_output::RosOutput;
-use super::sources::{self, CameraInput, CameraOpener, FrameMsg, LidarThread, ReplayClock};
+use super::sources::{self, CameraInput, CameraOpener, ReplayClock};
 use super::stats::{Counter, PipelineStats, Stage};
-use super::sync_stage::SyncStage;
+use super::view_output::ViewOutput;
 use super::{
     EventSender, LidarSource, PipelineConfig, PipelineError, PipelineEvent, Rates, ReplayRate,
     Summary,
@@ -36,6 +39,8 @@ const REPLAY_LEAD: Duration = Duration::from_millis(300);
 /// A started pipeline.
 pub(super) struct Running {
     pub(super) threads: Vec<(&'static str, JoinHandle<()>)>,
+    /// The real-time shell's core task; `None` for the fast replay.
+    pub(super) core_task: Option<tokio::task::JoinHandle<()>>,
     pub(super) camera_tasks: Vec<tokio::task::JoinHandle<()>>,
     pub(super) camera_stop: tokio::sync::watch::Sender<bool>,
     pub(super) done: tokio::sync::oneshot::Receiver<()>,
@@ -126,50 +131,42 @@ pub(super) async fn start(
         }
     };
 
-    // Channels.
-    let (scan_tx, scan_rx) = bounded(
-        config.queue,
-        Overflow::DropOldest,
-        stats.clone(),
-        Counter::scans_dropped,
-    );
+    // The core's outputs: the views (a revolution of them fits) and the
+    // scans; beyond, the oldest go.
     let (job_tx, job_rx) = bounded(
         config.queue,
         Overflow::DropOldest,
         stats.clone(),
         Counter::jobs_dropped,
     );
-    // Frames are small and many: room for a revolution of six cameras.
-    let (frame_tx, frame_rx) = bounded::<FrameMsg>(
-        64 * cams,
+    let (view_tx, view_rx) = bounded(
+        4 * cams,
         Overflow::DropOldest,
         stats.clone(),
-        Counter::frames_dropped,
+        Counter::sectors_dropped,
     );
+    // Frames are small and many: room for a revolution of six cameras.
+    let (frame_tx, frame_rx) = tokio::sync::mpsc::channel::<FrameMsg>(64 * cams);
 
-    // Fuse thread.
+    // The output thread: views and fusion, owning the publishers.
     let rings: Vec<_> = inputs.iter().map(|i| i.ring.clone()).collect();
-    let (done_tx, done) = tokio::sync::oneshot::channel();
-    let fuse = FuseParts {
-        publishers,
-        setup: FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone(), ros),
-        jobs: job_rx,
-        done: done_tx,
+    let views = if config.stream_views {
+        Some(ViewOutput::new(&config, &layout, &rings, stats.clone())?)
+    } else {
+        None
     };
-
-    // Sync thread.
-    let sync = SyncStage::for_pipeline(&config, job_tx, stats.clone())?;
-    threads.push((
-        "hv-sync",
-        sources::spawn("hv-sync", move || {
-            super::clocked::run(sync, scan_rx, frame_rx, None)
-        })?,
-    ));
-
-    // The fuse stage: on the view thread when the views stream, else alone.
-    let views = super::view_stage::start(&config, &layout, &rings, fuse, &mut threads)?;
     let shared_memory_bytes =
         shared_memory_bytes + views.as_ref().map_or(0, |v| v.shared_memory_bytes);
+    let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone(), ros);
+    let (done_tx, done) = tokio::sync::oneshot::channel();
+    threads.push((
+        "hv-outputs",
+        sources::spawn("hv-outputs", move || {
+            let outputs = Outputs::new(views, FuseStage::new(&publishers, setup));
+            outputs.run(view_rx, job_rx);
+            let _ = done_tx.send(());
+        })?,
+    ));
 
     // Cameras.
     let (camera_stop, camera_stop_rx) = tokio::sync::watch::channel(false);
@@ -183,23 +180,16 @@ pub(super) async fn start(
             record_tx.clone(),
             stats.clone(),
             camera_stop_rx.clone(),
-            views.as_ref().map(|v| v.frames.clone()),
         );
         camera_tasks.extend(tasks);
         camera_health.push(health);
     }
     drop(frame_tx);
 
-    // LiDAR thread (and the replay sender) last, so nothing is missed.
+    // The core task (and the replay sender) last, so nothing is missed.
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let lidar_counters = super::accounting::LidarSlot::default();
-    let mut stream = LidarStream::new(sources::stream_config(rig, config.reorder_packets)?)
-        .map_err(|e| PipelineError::Config {
-            field: "rig.lidar",
-            reason: e.to_string(),
-        })?;
-    let sectors = views.as_ref().map(|v| v.tap(&mut stream)).transpose()?;
-    drop(views);
+    let core = PipelineCore::new(&config, stats.clone())?;
     let replay_done = match capture {
         Some(capture) => {
             let done = Arc::new(AtomicBool::new(false));
@@ -218,22 +208,23 @@ pub(super) async fn start(
         }
         None => None,
     };
-    let lidar = LidarThread {
+    let task = CoreTask {
         receiver,
-        stream,
-        scans: scan_tx,
-        stats: stats.clone(),
+        core,
+        frames: frame_rx,
+        views: config.stream_views.then_some(view_tx),
+        jobs: job_tx,
         stop,
         replay_done,
         last_packet_ns: last_packet_ns.clone(),
         record: record_tx,
         counters: lidar_counters.clone(),
-        sectors,
     };
-    threads.push(("hv-lidar", sources::spawn("hv-lidar", move || lidar.run())?));
+    let core_task = tokio::spawn(task.run());
 
     Ok(Running {
         threads,
+        core_task: Some(core_task),
         camera_tasks,
         camera_stop,
         done,
@@ -254,11 +245,10 @@ pub(super) async fn start(
 fn spawn_camera(
     camera: usize,
     input: CameraInput,
-    frames: DropSender<FrameMsg>,
+    frames: tokio::sync::mpsc::Sender<FrameMsg>,
     record: Option<DropSender<RecordItem>>,
     stats: Arc<PipelineStats>,
     stop: tokio::sync::watch::Receiver<bool>,
-    views: Option<DropSender<FrameMsg>>,
 ) -> (
     Vec<tokio::task::JoinHandle<()>>,
     super::accounting::HealthSlot,
@@ -339,12 +329,14 @@ fn spawn_camera(
                         time_ns: sources::shift(s.time_ns, shift_ns),
                     },
                 };
-                if let Some(v) = &views {
-                    // The view stage stopping is no reason to stop here.
-                    let _ = v.send(msg);
-                }
-                if frames.send(msg).is_err() {
-                    return;
+                match frames.try_send(msg) {
+                    Ok(()) => {}
+                    // The core is behind by a revolution of frames: this one
+                    // is dropped, and counted.
+                    Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
+                        stats.bump(Counter::frames_dropped)
+                    }
+                    Err(tokio::sync::mpsc::error::TrySendError::Closed(_)) => return,
                 }
             }
         }
@@ -407,6 +399,14 @@ impl Running {
         let _ = self.camera_stop.send(true);
         for t in self.camera_tasks.drain(..) {
             let _ = t.await;
+        }
+        if let Some(core) = self.core_task.take() {
+            if core.await.is_err() {
+                return Err(PipelineError::Thread {
+                    thread: "core task",
+                    reason: "panicked".to_owned(),
+                });
+            }
         }
         let threads = std::mem::take(&mut self.threads);
         let joined = tokio::task::spawn_blocking(move || {

@@ -1,6 +1,6 @@
-//! The pipeline's inputs: the LiDAR receive thread (live UDP, or a pcap
-//! sent over loopback UDP into that same receiver) and the camera tasks
-//! (V4L2 or recordings), all on one CLOCK_MONOTONIC.
+//! The pipeline's inputs, opened: the LiDAR receiver (live UDP, or a pcap
+//! sent over loopback UDP into that same receiver by a pacing thread) and
+//! the camera tasks (V4L2 or recordings), all on one CLOCK_MONOTONIC.
 //!
 //! A replay maps recording time `t` to `start + (t − origin)` for both the
 //! LiDAR and the cameras, with `origin` the first LiDAR data packet's
@@ -10,7 +10,7 @@
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -20,20 +20,13 @@ use camera::{
 };
 use velodyne::packet::DATA_PACKET_LEN;
 use velodyne::replay::{CaptureSpan, Pacer, Rate};
-use velodyne::scan::{Scan, ScanConfig};
-use velodyne::stream::{LidarStream, StreamConfig};
+use velodyne::scan::ScanConfig;
+use velodyne::stream::StreamConfig;
 use velodyne::udp::{monotonic_ns, Receiver};
 use velodyne::{DecoderConfig, Model};
 
-use super::channels::DropSender;
-use super::record::RecordItem;
-use super::stats::{Counter, PipelineStats};
 use super::{CameraSource, LidarSource, PipelineError, ReplayRate};
 use crate::rig::{PixelFormat, Rig};
-use crate::sync::FrameStamp;
-
-/// How long a replay waits for stray packets after its last one.
-const REPLAY_TAIL: Duration = Duration::from_millis(300);
 
 /// Maps a recording's clock onto now.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -49,16 +42,6 @@ impl ReplayClock {
     pub fn map(&self, t: u64) -> u64 {
         (i128::from(t) - i128::from(self.origin_ns) + i128::from(self.start_ns)).max(0) as u64
     }
-}
-
-/// A scan handed from the LiDAR thread to the synchronizer.
-pub(super) type ScanMsg = Scan;
-
-/// A frame stamp from a camera's ring, on the pipeline clock.
-#[derive(Clone, Copy, Debug)]
-pub(super) struct FrameMsg {
-    pub camera: usize,
-    pub stamp: FrameStamp,
 }
 
 /// The LiDAR stream configuration of a rig.
@@ -254,7 +237,7 @@ pub(super) fn bind_receiver(
         .bind(bind)
         .source_filter(sensor)
         .recv_buffer(recv_buffer)
-        .read_timeout(Some(Duration::from_millis(50)))
+        .nonblocking(true)
         .build()
         .map_err(|e| PipelineError::Lidar {
             source_desc: format!("UDP {bind}"),
@@ -274,153 +257,6 @@ pub(super) fn bind_receiver(
         }
     }
     Ok(receiver)
-}
-
-/// Everything the LiDAR thread owns.
-pub(super) struct LidarThread {
-    pub receiver: Receiver,
-    pub stream: LidarStream,
-    pub scans: DropSender<ScanMsg>,
-    pub stats: Arc<PipelineStats>,
-    pub stop: Arc<AtomicBool>,
-    /// Set by a replay sender when it has sent everything.
-    pub replay_done: Option<Arc<AtomicBool>>,
-    /// Monotonic ns of the last packet, for the streaming check.
-    pub last_packet_ns: Arc<AtomicU64>,
-    pub record: Option<DropSender<RecordItem>>,
-    /// Where the receiver's and stream's counters are copied to.
-    pub counters: super::accounting::LidarSlot,
-    /// Sector-swept events for the streaming views, if enabled.
-    pub sectors: Option<SectorTap>,
-}
-
-/// Hands the assembler's sector-swept events, with the sector's points,
-/// to the view stage.
-pub(super) struct SectorTap {
-    /// Camera of each registered sector, by `SectorId::index`.
-    pub cameras: Vec<usize>,
-    pub tx: DropSender<super::view_stage::SectorMsg>,
-}
-
-impl LidarThread {
-    /// Receives until stopped or the replay is over; never blocks on the
-    /// rest of the pipeline (the scan channel drops the oldest).
-    pub fn run(mut self) {
-        let local = self.receiver.local_addr();
-        let dst = match local {
-            SocketAddr::V4(a) => a,
-            SocketAddr::V6(_) => SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, local.port()),
-        };
-        let mut idle_since: Option<u64> = None;
-        let mut product_watch = super::accounting::ProductWatch::default();
-        while !self.stop.load(Ordering::Relaxed) {
-            let batch = match self.receiver.recv_batch() {
-                Ok(b) => b,
-                Err(e) => {
-                    tracing::warn!("LiDAR receive: {e}");
-                    std::thread::sleep(Duration::from_millis(10));
-                    continue;
-                }
-            };
-            if batch.is_empty() {
-                let now = monotonic_ns();
-                if let Some(done) = &self.replay_done {
-                    if done.load(Ordering::Relaxed) {
-                        let since = *idle_since.get_or_insert(now);
-                        if now - since >= REPLAY_TAIL.as_nanos() as u64 {
-                            break;
-                        }
-                    }
-                }
-                continue;
-            }
-            idle_since = None;
-            for r in batch.iter() {
-                self.stats.bump(Counter::packets);
-                self.last_packet_ns.store(r.arrival_ns, Ordering::Relaxed);
-                if let Some(rec) = &self.record {
-                    let src = match r.src {
-                        SocketAddr::V4(a) => a,
-                        SocketAddr::V6(_) => SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0),
-                    };
-                    // Pcap times are the monotonic arrival: the same clock
-                    // as the recorded camera frames, so the recording
-                    // replays through this pipeline unchanged.
-                    let _ = rec.send(RecordItem::Packet {
-                        ts_ns: r.arrival_ns,
-                        src,
-                        dst,
-                        payload: r.payload.to_vec(),
-                    });
-                }
-                if self.stream.push(r.payload, r.arrival_ns).is_err() {
-                    self.stats.bump(Counter::bad_packets);
-                }
-            }
-            product_watch.check(&self.stream, monotonic_ns());
-            self.forward_scans();
-            self.publish_counters();
-        }
-        self.stream.flush();
-        self.forward_scans();
-        self.publish_counters();
-    }
-
-    fn publish_counters(&mut self) {
-        let c = super::accounting::LidarCounters::collect(&self.receiver, &mut self.stream);
-        super::accounting::store(&self.counters, c);
-    }
-
-    fn forward_sectors(&mut self) {
-        let Some(tap) = &self.sectors else {
-            return;
-        };
-        let tx = &tap.tx;
-        if !drain_sectors(&mut self.stream, &tap.cameras, |msg| tx.send(msg).is_ok()) {
-            self.sectors = None;
-        }
-    }
-
-    fn forward_scans(&mut self) {
-        self.forward_sectors();
-        while let Some(scan) = self.stream.poll_scan() {
-            self.stats.bump(Counter::scans);
-            if self.scans.send(scan).is_err() {
-                return;
-            }
-        }
-    }
-}
-
-/// Hands every sector-swept event of `stream`, with the sector's points,
-/// to `send` (`cameras`: the camera of each sector, by `SectorId::index`).
-/// False when `send` refused one (its receiver is gone).
-pub(super) fn drain_sectors(
-    stream: &mut LidarStream,
-    cameras: &[usize],
-    mut send: impl FnMut(super::view_stage::SectorMsg) -> bool,
-) -> bool {
-    let assembler = stream.assembler();
-    while let Some(ev) = assembler.poll_sector_swept() {
-        let Some(&camera) = cameras.get(ev.sector.index()) else {
-            continue;
-        };
-        let mut points = Vec::with_capacity(ev.points as usize);
-        // An evicted sector (history overrun) has no points to fuse.
-        if assembler.swept_points_into(&ev, &mut points).is_err() {
-            continue;
-        }
-        let msg = super::view_stage::SectorMsg {
-            camera,
-            revolution: ev.revolution,
-            end_ns: ev.end_ns,
-            points,
-        };
-        if !send(msg) {
-            return false;
-        }
-    }
-    true
 }
 
 /// One camera's input, ready to start.

@@ -2,9 +2,11 @@
 //! ports, stamping each datagram with its CLOCK_MONOTONIC arrival time.
 //!
 //! Linux only (`recvmmsg`, `SO_TIMESTAMPNS`, `SO_RXQ_OVFL`). The receiver is
-//! a plain file descriptor: block on it in a thread, or register it with
-//! tokio's `AsyncFd` in nonblocking mode.
+//! a plain file descriptor: block on it in a thread, or (feature `tokio`)
+//! await it as an [`AsyncReceiver`].
 
+#[cfg(feature = "tokio")]
+mod async_receiver;
 mod batch;
 mod builder;
 mod host_clock;
@@ -12,6 +14,8 @@ mod receiver;
 
 use std::net::SocketAddr;
 
+#[cfg(feature = "tokio")]
+pub use async_receiver::AsyncReceiver;
 pub use batch::{Batch, OwnedReceived, Received};
 pub use builder::{ReceiverBuilder, DEFAULT_BATCH, DEFAULT_MAX_DATAGRAM, DEFAULT_RECV_BUFFER};
 pub use host_clock::{monotonic_ns, realtime_ns, RealtimeOffset};

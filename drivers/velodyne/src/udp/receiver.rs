@@ -186,6 +186,20 @@ impl Receiver {
         })
     }
 
+    /// The batch the last [`recv_batch`](Self::recv_batch) returned.
+    pub fn last_batch(&self) -> Batch<'_> {
+        Batch {
+            buffers: &self.buffers,
+            slot: self.slot,
+            meta: &self.meta,
+        }
+    }
+
+    /// Whether the socket is in nonblocking mode.
+    pub fn is_nonblocking(&self) -> bool {
+        self.nonblocking
+    }
+
     /// Points the headers at the buffers and calls `recvmmsg`.
     fn receive(&mut self) -> Result<usize, UdpError> {
         let n = self.headers.len();
