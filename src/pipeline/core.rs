@@ -31,20 +31,17 @@ use velodyne::Point;
 
 use super::accounting::{LidarCounters, ProductWatch};
 use super::messages::{CoreOutput, FuseJob, ViewJob};
-use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
 use super::stats::{Counter, PipelineStats, Stage};
 use super::{PipelineConfig, PipelineError};
 use crate::roi::{Roi, DEFAULT_DEPTH_M};
-use crate::sync::{FrameStamp, StreamingSync, SyncConfig, SyncError, SyncStatus, Synchronizer};
+use crate::sync::{FrameStamp, StreamingSync, SyncDecision, SyncError, SyncStatus};
 use crate::toi::{measured_crossing_ns, nominal_toi_ns, DEFAULT_HALF_WINDOW_DEG};
 
 /// The sans-IO pipeline core. See the [module docs](self).
 pub(super) struct PipelineCore {
     stream: LidarStream,
     product_watch: ProductWatch,
-    decider: ScanDecider,
-    /// The streaming views, when on.
-    views: Option<ViewDecider>,
+    decider: Decider,
     outputs: VecDeque<CoreOutput>,
     /// Fuse jobs decided in the current `handle_timeout`, queued after its
     /// views.
@@ -73,30 +70,18 @@ impl PipelineCore {
                     reason: e.to_string(),
                 },
             )?;
-        let sync_error = |e: SyncError| PipelineError::Config {
-            field: "sync",
-            reason: e.to_string(),
-        };
-        let views = if config.stream_views {
-            let sector_cameras = register_sectors(&rois, &mut stream)?;
-            Some(ViewDecider {
-                sync: StreamingSync::new(rois.len(), config.sync).map_err(sync_error)?,
-                pending: (0..rois.len()).map(|_| VecDeque::new()).collect(),
-                max_pending: config.sync.max_pending + 1,
-                sector_cameras,
-                rois: rois.clone(),
-                delay_ns: config.lidar_delay_ns,
-            })
-        } else {
-            None
-        };
+        // Every camera's sector is watched, views or not: the sweep leaving
+        // it sets the camera's target.
+        let sector_cameras = register_sectors(&rois, &mut stream)?;
         let decider =
-            ScanDecider::new(rig, rois, config.sync, config.lidar_delay_ns).map_err(sync_error)?;
+            Decider::new(rig, rois, sector_cameras, config).map_err(|e| PipelineError::Config {
+                field: "sync",
+                reason: e.to_string(),
+            })?;
         Ok(PipelineCore {
             stream,
             product_watch: ProductWatch::default(),
             decider,
-            views,
             outputs: VecDeque::new(),
             decided: Vec::new(),
             scans: 0,
@@ -117,11 +102,6 @@ impl PipelineCore {
 
     /// A frame of `camera`, stamped on the pipeline clock.
     pub fn on_frame(&mut self, camera: usize, stamp: FrameStamp) {
-        if let Some(v) = self.views.as_mut() {
-            if v.sync.push_frame(camera, stamp).is_err() {
-                self.stats.bump(Counter::frames_rejected);
-            }
-        }
         if self.decider.sync.push_frame(camera, stamp).is_err() {
             self.stats.bump(Counter::frames_rejected);
         }
@@ -130,10 +110,8 @@ impl PipelineCore {
     /// Makes every decision due by `now` (`u64::MAX`: decide everything
     /// waiting with what is there).
     pub fn handle_timeout(&mut self, now: u64) {
-        self.decider.poll(now, &self.stats, &mut self.decided);
-        if let Some(v) = self.views.as_mut() {
-            v.poll(now, &self.stats, &mut self.outputs);
-        }
+        self.decider
+            .poll(now, &self.stats, &mut self.outputs, &mut self.decided);
         self.outputs
             .extend(self.decided.drain(..).map(CoreOutput::Fuse));
     }
@@ -146,12 +124,7 @@ impl PipelineCore {
     /// When [`handle_timeout`](Self::handle_timeout) is due without new
     /// input: a time in the past (0) means now; `None` when nothing waits.
     pub fn poll_timeout(&mut self) -> Option<u64> {
-        let scans = self.decider.sync.next_deadline();
-        let views = self.views.as_mut().and_then(|v| v.sync.next_deadline());
-        match (scans, views) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        }
+        self.decider.sync.next_deadline()
     }
 
     /// The input has ended: closes the open scan and decides everything
@@ -177,19 +150,18 @@ impl PipelineCore {
     /// deciders; `now` = `u64::MAX` at the end of the input, when a
     /// flushed scan is taken at its own end.
     fn forward(&mut self, now: u64) {
-        if let Some(v) = self.views.as_mut() {
-            let assembler = self.stream.assembler();
-            while let Some(ev) = assembler.poll_sector_swept() {
-                let Some(&camera) = v.sector_cameras.get(ev.sector.index()) else {
-                    continue;
-                };
-                let mut points = Vec::with_capacity(ev.points as usize);
-                // An evicted sector (history overrun) has no points to fuse.
-                if assembler.swept_points_into(&ev, &mut points).is_err() {
-                    continue;
-                }
-                v.on_sector(camera, ev.revolution, ev.end_ns, points);
+        let assembler = self.stream.assembler();
+        while let Some(ev) = assembler.poll_sector_swept() {
+            let Some(&camera) = self.decider.sector_cameras.get(ev.sector.index()) else {
+                continue;
+            };
+            let mut points = Vec::with_capacity(ev.points as usize);
+            // An evicted sector (history overrun) has no points to fuse.
+            if assembler.swept_points_into(&ev, &mut points).is_err() {
+                continue;
             }
+            self.decider
+                .on_sector(camera, ev.revolution, ev.end_ns, points, &self.stats);
         }
         while let Some(scan) = self.stream.poll_scan() {
             self.stats.bump(Counter::scans);
@@ -203,7 +175,7 @@ impl PipelineCore {
 /// The decision log: one debug line per decision (target
 /// `hydraview::decisions`), the same for both shells, so that two runs or
 /// two builds can be compared line by line.
-fn log_decision(kind: &str, seq: u64, d: &crate::sync::SyncDecision) {
+fn log_decision(kind: &str, seq: u64, d: &SyncDecision) {
     tracing::debug!(
         target: "hydraview::decisions",
         "{kind} seq={seq} camera={} status={:?} frame={} target={} gap={} threshold={}",
@@ -241,86 +213,263 @@ fn register_sectors(rois: &[Roi], stream: &mut LidarStream) -> Result<Vec<usize>
     Ok(cameras)
 }
 
-/// Algorithm 1 for whole scans: every camera decided once the scan is
-/// complete.
-struct ScanDecider {
-    sync: Synchronizer,
+/// What the core knows of one revolution: per camera its target and
+/// decision, the swept sector's points until its view goes out, and the
+/// scan once it has ended.
+struct Revolution {
+    revolution: i64,
+    /// The complete scan, from its end until its fused frame goes out.
+    scan: Option<Scan>,
+    /// The scan has ended (complete or not): no scan-end targets any more.
+    ended: bool,
+    /// Its fused frame went out, or none will (the scan was incomplete).
+    fused: bool,
+    /// Per camera, whether a target was given to the synchronizer.
+    targeted: Vec<bool>,
+    /// Per camera, the one decision for this revolution.
+    decisions: Vec<Option<SyncDecision>>,
+    /// Per camera, the swept sector (end time, points) until its view is
+    /// published; views off: never kept.
+    sectors: Vec<Option<(u64, Vec<Point>)>>,
+    /// Per camera, its view went out.
+    viewed: Vec<bool>,
+}
+
+impl Revolution {
+    fn new(revolution: i64, cameras: usize) -> Revolution {
+        Revolution {
+            revolution,
+            scan: None,
+            ended: false,
+            fused: false,
+            targeted: vec![false; cameras],
+            decisions: vec![None; cameras],
+            sectors: (0..cameras).map(|_| None).collect(),
+            viewed: vec![false; cameras],
+        }
+    }
+
+    /// Nothing more can come out of it.
+    fn done(&self, views: bool) -> bool {
+        self.ended && self.fused && (!views || self.viewed.iter().all(|v| *v))
+    }
+}
+
+/// One synchronization decision per camera and revolution, for the views
+/// and the fused frame alike.
+///
+/// A camera's target for a revolution is set once, by whichever comes
+/// first: the sweep leaving the camera's sector (the measured crossing of
+/// the ROI centre among the sector's points, else the sector's end), or
+/// the end of the scan (the crossing among the scan's points, else scan
+/// start + TOI) for a sector the cut splits, whose end comes with the next
+/// scan. Each target is decided once by the [`StreamingSync`]; its view is
+/// published when both its decision and its sector's points are there,
+/// and the fused frame when every camera of a complete scan is decided.
+/// `sync.view_max_wait_ms` bounds every wait the same way, counted from
+/// the sector's end (or the scan's end for a target set there).
+struct Decider {
+    sync: StreamingSync,
     rois: Vec<Roi>,
     tois: Vec<u64>,
     delay_ns: u64,
-    /// Scans waiting for their decisions, oldest first.
-    pending: VecDeque<Scan>,
+    /// Publish views (else sectors only set targets).
+    views: bool,
+    /// Camera of each registered sector, by `SectorId::index`.
+    sector_cameras: Vec<usize>,
+    /// Revolutions not done yet, oldest first.
+    revolutions: VecDeque<Revolution>,
+    /// The most revolutions kept: beyond, the oldest is given up.
+    max_revolutions: usize,
+    /// The newest revolution given up or done: what comes later for it
+    /// (the split sector of a scan already fused, views off) is ignored,
+    /// so that nothing is decided twice.
+    forgotten_through: Option<i64>,
 }
 
-impl ScanDecider {
+impl Decider {
     fn new(
         rig: &crate::rig::Rig,
         rois: Vec<Roi>,
-        config: SyncConfig,
-        delay_ns: u64,
-    ) -> Result<ScanDecider, SyncError> {
+        sector_cameras: Vec<usize>,
+        config: &PipelineConfig,
+    ) -> Result<Decider, SyncError> {
         let tois = rois.iter().map(|r| nominal_toi_ns(&rig.lidar, r)).collect();
-        Ok(ScanDecider {
-            sync: Synchronizer::new(rois.len(), config)?,
+        Ok(Decider {
+            sync: StreamingSync::new(rois.len(), config.sync)?,
             rois,
             tois,
-            delay_ns,
-            pending: VecDeque::new(),
+            delay_ns: config.lidar_delay_ns,
+            views: config.stream_views,
+            sector_cameras,
+            revolutions: VecDeque::new(),
+            // Targets a camera may have waiting, and the revolution being
+            // swept, and the one whose split sector is still to come.
+            max_revolutions: config.sync.max_pending + 2,
+            forgotten_through: None,
         })
     }
 
-    /// The per-camera target times of `scan`: the measured crossing of the
-    /// ROI centre when the scan has points there, else scan start + TOI;
-    /// minus the rig's constant LiDAR delay.
-    fn targets(&self, scan: &Scan) -> Vec<u64> {
-        self.rois
+    /// The state of `revolution`, created (in order) when new; `None` for
+    /// one older than every revolution kept (given up already).
+    fn revolution(&mut self, revolution: i64, stats: &PipelineStats) -> Option<&mut Revolution> {
+        let cameras = self.rois.len();
+        if self.forgotten_through.is_some_and(|f| revolution <= f) {
+            return None;
+        }
+        let at = match self
+            .revolutions
             .iter()
-            .zip(&self.tois)
-            .map(|(roi, toi)| {
-                let t =
-                    measured_crossing_ns(&scan.points, roi.center_deg(), DEFAULT_HALF_WINDOW_DEG)
-                        .unwrap_or(scan.start_ns + toi);
-                t.saturating_sub(self.delay_ns)
-            })
-            .collect()
+            .position(|r| r.revolution >= revolution)
+        {
+            Some(i) if self.revolutions[i].revolution == revolution => i,
+            Some(0) if !self.revolutions.is_empty() => return None,
+            Some(i) => {
+                self.revolutions
+                    .insert(i, Revolution::new(revolution, cameras));
+                i
+            }
+            None => {
+                self.revolutions
+                    .push_back(Revolution::new(revolution, cameras));
+                self.revolutions.len() - 1
+            }
+        };
+        let mut at = at;
+        while self.revolutions.len() > self.max_revolutions && at > 0 {
+            if let Some(old) = self.revolutions.pop_front() {
+                if old.scan.is_some() {
+                    // Its fused frame never got all its decisions.
+                    stats.bump(Counter::scans_unsynced);
+                }
+                self.forgotten_through = Some(old.revolution);
+            }
+            at -= 1;
+        }
+        self.revolutions.get_mut(at)
+    }
+
+    /// Gives `camera` its target for `revolution` (once).
+    fn target(&mut self, camera: usize, revolution: i64, target_ns: u64, swept_ns: u64) {
+        // Revolutions are signed on the sweep axis; the synchronizer's
+        // sequence numbers are their two's complement, read back the same.
+        if let Err(e) = self
+            .sync
+            .sector_swept(camera, revolution as u64, target_ns, swept_ns)
+        {
+            tracing::warn!("sync: {e}");
+        }
+    }
+
+    fn on_sector(
+        &mut self,
+        camera: usize,
+        revolution: i64,
+        end_ns: u64,
+        points: Vec<Point>,
+        stats: &PipelineStats,
+    ) {
+        let Some(roi) = self.rois.get(camera).copied() else {
+            return;
+        };
+        let Some(rev) = self.revolution(revolution, stats) else {
+            return;
+        };
+        let new_target = !rev.targeted[camera];
+        rev.targeted[camera] = true;
+        if new_target {
+            let target = measured_crossing_ns(&points, roi.center_deg(), DEFAULT_HALF_WINDOW_DEG)
+                .unwrap_or(end_ns)
+                .saturating_sub(self.delay_ns);
+            self.target(camera, revolution, target, end_ns);
+        }
+        if self.views {
+            if let Some(rev) = self.revolution(revolution, stats) {
+                rev.sectors[camera] = Some((end_ns, points));
+            }
+        }
     }
 
     fn on_scan(&mut self, scan: Scan, now: u64, stats: &PipelineStats) {
         stats.record(Stage::ScanToSync, now.saturating_sub(scan.end_ns));
+        let cameras = self.rois.len();
+        let revolution = scan.revolution;
+        let Some(rev) = self.revolution(revolution, stats) else {
+            stats.bump(Counter::scans_unsynced);
+            return;
+        };
+        rev.ended = true;
         if !scan.complete {
             stats.bump(Counter::incomplete_scans);
+            rev.fused = true;
             return;
         }
-        let targets = self.targets(&scan);
-        if let Err(e) = self.sync.begin_scan(scan.seq, &targets) {
-            stats.bump(Counter::scans_unsynced);
-            static LIMIT: RateLimit = RateLimit::new(LOG_INTERVAL_NS);
-            if let Some(held) = LIMIT.allow(now) {
-                tracing::warn!("sync: {e}{}", held_note(held));
-            }
-            return;
+        let untargeted: Vec<usize> = (0..cameras).filter(|c| !rev.targeted[*c]).collect();
+        for c in &untargeted {
+            rev.targeted[*c] = true;
         }
-        self.pending.push_back(scan);
+        for camera in untargeted {
+            let t = measured_crossing_ns(
+                &scan.points,
+                self.rois[camera].center_deg(),
+                DEFAULT_HALF_WINDOW_DEG,
+            )
+            .unwrap_or(scan.start_ns + self.tois[camera]);
+            let target = t.saturating_sub(self.delay_ns);
+            self.target(camera, revolution, target, scan.end_ns);
+        }
+        if let Some(rev) = self.revolution(revolution, stats) {
+            rev.scan = Some(scan);
+        }
     }
 
-    /// Every scan decided by `now`, into `out`.
-    fn poll(&mut self, now: u64, stats: &PipelineStats, out: &mut Vec<FuseJob>) {
-        while let Some(result) = self.sync.poll(now) {
-            // Decisions come in scan order; older pending scans without a
-            // result were replaced by `begin_scan` and are dropped here.
-            while self
-                .pending
-                .front()
-                .is_some_and(|s| s.seq != result.scan_seq)
-            {
-                self.pending.pop_front();
-                stats.bump(Counter::scans_unsynced);
-            }
-            let Some(scan) = self.pending.pop_front() else {
+    /// Every decision due by `now`; the views that can go out into
+    /// `out`, then the fused frames into `fused`.
+    fn poll(
+        &mut self,
+        now: u64,
+        stats: &PipelineStats,
+        out: &mut VecDeque<CoreOutput>,
+        fused: &mut Vec<FuseJob>,
+    ) {
+        while let Some(d) = self.sync.poll(now) {
+            let camera = d.decision.camera;
+            let revolution = d.scan_seq as i64;
+            let Some(rev) = self
+                .revolutions
+                .iter_mut()
+                .find(|r| r.revolution == revolution)
+            else {
                 continue;
             };
+            if let Some(slot) = rev.decisions.get_mut(camera) {
+                *slot = Some(d.decision);
+            }
+        }
+        for rev in self.revolutions.iter_mut() {
+            if self.views {
+                emit_views(rev, now, stats, out);
+            }
+        }
+        // Fused frames in scan order: a scan still waiting holds back the
+        // newer ones.
+        for rev in self.revolutions.iter_mut() {
+            if rev.fused {
+                continue;
+            }
+            let Some(scan) = rev
+                .scan
+                .take_if(|_| rev.decisions.iter().all(Option::is_some))
+            else {
+                if rev.scan.is_some() {
+                    break;
+                }
+                continue;
+            };
+            rev.fused = true;
+            let decisions: Vec<SyncDecision> = rev.decisions.iter().flatten().copied().collect();
             stats.record(Stage::ScanToDecided, now.saturating_sub(scan.end_ns));
-            for d in &result.decisions {
+            for d in &decisions {
                 log_decision("fused", scan.seq, d);
                 stats.bump(match d.status {
                     SyncStatus::Fresh => Counter::fresh,
@@ -328,83 +477,48 @@ impl ScanDecider {
                     SyncStatus::Missing => Counter::missing,
                 });
             }
-            out.push(FuseJob {
+            fused.push(FuseJob {
                 scan,
-                decisions: result.decisions,
+                decisions,
                 decided_ns: now,
             });
         }
+        let views = self.views;
+        while self.revolutions.front().is_some_and(|r| r.done(views)) {
+            if let Some(old) = self.revolutions.pop_front() {
+                self.forgotten_through = Some(old.revolution);
+            }
+        }
     }
 }
 
-/// A swept sector waiting for its camera's decision.
-struct Swept {
-    revolution: u64,
-    end_ns: u64,
-    points: Vec<Point>,
-}
-
-/// The streaming views' synchronizer: each camera decided as soon as the
-/// sweep has left its sector and its frame is there.
-struct ViewDecider {
-    sync: StreamingSync,
-    pending: Vec<VecDeque<Swept>>,
-    max_pending: usize,
-    /// Camera of each registered sector, by `SectorId::index`.
-    sector_cameras: Vec<usize>,
-    rois: Vec<Roi>,
-    delay_ns: u64,
-}
-
-impl ViewDecider {
-    fn on_sector(&mut self, camera: usize, revolution: i64, end_ns: u64, points: Vec<Point>) {
-        let Some(roi) = self.rois.get(camera) else {
-            return;
+/// The views of `rev` whose decision and sector are both there.
+fn emit_views(
+    rev: &mut Revolution,
+    now: u64,
+    stats: &PipelineStats,
+    out: &mut VecDeque<CoreOutput>,
+) {
+    for camera in 0..rev.viewed.len() {
+        if rev.viewed[camera] {
+            continue;
+        }
+        let (Some(decision), Some(sector)) = (rev.decisions[camera], rev.sectors[camera].as_mut())
+        else {
+            continue;
         };
-        let revolution = revolution.max(0) as u64;
-        // As the whole-scan decider: the measured crossing of the ROI
-        // centre, else the end of the sector's sweep.
-        let target = measured_crossing_ns(&points, roi.center_deg(), DEFAULT_HALF_WINDOW_DEG)
-            .unwrap_or(end_ns)
-            .saturating_sub(self.delay_ns);
-        if let Err(e) = self.sync.sector_swept(camera, revolution, target, end_ns) {
-            tracing::warn!("views: {e}");
-            return;
-        }
-        let q = &mut self.pending[camera];
-        if q.len() >= self.max_pending {
-            q.pop_front();
-        }
-        q.push_back(Swept {
-            revolution,
+        let (end_ns, points) = (sector.0, std::mem::take(&mut sector.1));
+        rev.sectors[camera] = None;
+        rev.viewed[camera] = true;
+        stats.record(Stage::ViewWait, now.saturating_sub(end_ns));
+        log_decision("view", rev.revolution.max(0) as u64, &decision);
+        out.push_back(CoreOutput::View(ViewJob {
+            camera,
+            revolution: rev.revolution.max(0) as u64,
             end_ns,
             points,
-        });
-    }
-
-    /// Every view decided by `now`, into `out`.
-    fn poll(&mut self, now: u64, stats: &PipelineStats, out: &mut VecDeque<CoreOutput>) {
-        while let Some(d) = self.sync.poll(now) {
-            let camera = d.decision.camera;
-            let Some(q) = self.pending.get_mut(camera) else {
-                continue;
-            };
-            while q.front().is_some_and(|s| s.revolution != d.scan_seq) {
-                q.pop_front();
-            }
-            let Some(swept) = q.pop_front() else {
-                continue;
-            };
-            stats.record(Stage::ViewWait, now.saturating_sub(swept.end_ns));
-            log_decision("view", swept.revolution, &d.decision);
-            out.push_back(CoreOutput::View(ViewJob {
-                camera,
-                revolution: swept.revolution,
-                end_ns: swept.end_ns,
-                points: swept.points,
-                decision: d.decision,
-            }));
-        }
+            decision,
+        }));
     }
 }
 
@@ -477,7 +591,7 @@ mod tests {
                     for d in &j.decisions {
                         log.push((
                             "fused",
-                            j.scan.seq,
+                            j.scan.revolution.max(0) as u64,
                             d.camera,
                             d.frame.map(|f| f.seq),
                             d.target_ns,
@@ -562,6 +676,34 @@ mod tests {
     }
 
     #[test]
+    fn a_camera_is_decided_once_a_revolution_for_its_view_and_the_fused_frame() {
+        let log = replay(&mut core(true), 2_000_000);
+        let of = |kind: &str| -> std::collections::BTreeMap<(u64, usize), (Option<u64>, u64)> {
+            log.iter()
+                .filter(|l| l.0 == kind)
+                .map(|l| ((l.1, l.2), (l.3, l.4)))
+                .collect()
+        };
+        let (views, fused) = (of("view"), of("fused"));
+        let mut both = 0;
+        for (key, f) in &fused {
+            if let Some(v) = views.get(key) {
+                assert_eq!(
+                    v, f,
+                    "revolution {} camera {}: view and fused differ",
+                    key.0, key.1
+                );
+                both += 1;
+            }
+        }
+        assert!(
+            both + 12 >= fused.len(),
+            "{both} of {} fused decisions have a view",
+            fused.len()
+        );
+    }
+
+    #[test]
     fn without_views_only_fused_frames_come_out() {
         let with = replay(&mut core(true), 2_000_000);
         let without = replay(&mut core(false), 2_000_000);
@@ -608,12 +750,13 @@ mod tests {
                     c.handle_timeout(deadline - 1);
                     drain(&mut c, &mut log);
                     assert_eq!(log.len(), before, "decided 1 ns before its deadline");
+                    assert_eq!(c.poll_timeout(), Some(deadline), "the wait ended early");
                     c.handle_timeout(deadline);
                     drain(&mut c, &mut log);
-                    let next = c.poll_timeout();
-                    assert!(
-                        log.len() > before || next.is_some_and(|n| n > deadline),
-                        "nothing happened at the deadline {deadline}"
+                    assert_ne!(
+                        c.poll_timeout(),
+                        Some(deadline),
+                        "nothing was decided at the deadline"
                     );
                     checked += 1;
                 }

@@ -153,7 +153,6 @@ pub(super) fn start(
     let (camera_stop, _) = tokio::sync::watch::channel(false);
     Ok(Running {
         threads: vec![("hv-replay-fast", thread)],
-        core_task: None,
         camera_tasks: Vec::new(),
         camera_stop,
         done,

@@ -1,4 +1,5 @@
-//! The real-time shell around the [`PipelineCore`]: one tokio task that
+//! The real-time shell around the [`PipelineCore`]: one task, on a thread
+//! and a current-thread tokio runtime of its own (`hv-core`), that
 //! waits on the LiDAR socket ([`AsyncReceiver`]: epoll through tokio's
 //! `AsyncFd` on the nonblocking socket2 socket; each wake-up drains what is queued with `recvmmsg`, kernel
 //! timestamps as the packets' time), on the camera tasks' frame stamps and

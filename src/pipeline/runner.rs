@@ -39,8 +39,6 @@ const REPLAY_LEAD: Duration = Duration::from_millis(300);
 /// A started pipeline.
 pub(super) struct Running {
     pub(super) threads: Vec<(&'static str, JoinHandle<()>)>,
-    /// The real-time shell's core task; `None` for the fast replay.
-    pub(super) core_task: Option<tokio::task::JoinHandle<()>>,
     pub(super) camera_tasks: Vec<tokio::task::JoinHandle<()>>,
     pub(super) camera_stop: tokio::sync::watch::Sender<bool>,
     pub(super) done: tokio::sync::oneshot::Receiver<()>,
@@ -220,11 +218,24 @@ pub(super) async fn start(
         record: record_tx,
         counters: lidar_counters.clone(),
     };
-    let core_task = tokio::spawn(task.run());
+    // The core gets a thread and a reactor of its own, so that the camera
+    // tasks on the shared runtime never wait for it, nor it for them.
+    threads.push((
+        "hv-core",
+        sources::spawn(
+            "hv-core",
+            move || match tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt.block_on(task.run()),
+                Err(e) => tracing::error!("pipeline core: no tokio runtime: {e}"),
+            },
+        )?,
+    ));
 
     Ok(Running {
         threads,
-        core_task: Some(core_task),
         camera_tasks,
         camera_stop,
         done,
@@ -400,14 +411,7 @@ impl Running {
         for t in self.camera_tasks.drain(..) {
             let _ = t.await;
         }
-        if let Some(core) = self.core_task.take() {
-            if core.await.is_err() {
-                return Err(PipelineError::Thread {
-                    thread: "core task",
-                    reason: "panicked".to_owned(),
-                });
-            }
-        }
+
         let threads = std::mem::take(&mut self.threads);
         let joined = tokio::task::spawn_blocking(move || {
             threads

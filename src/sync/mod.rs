@@ -106,7 +106,9 @@ pub struct SyncConfig {
     pub early_decision: bool,
     /// In streaming mode, the longest a sector's decision waits, after the
     /// sweep has left the sector, for a frame that could be nearer its
-    /// target than the ones already stored. `None` waits as long as
+    /// target than the ones already stored. The pipeline decides each
+    /// camera once a revolution this way, for its view and its fused frame
+    /// alike (docs/architecture.md). `None` waits as long as
     /// Algorithm 1 needs to find the nearest frame (up to half a frame
     /// interval past the target); `Some(0)` decides as soon as the sector
     /// is swept, with the frames already there. A shorter wait bounds the
