@@ -64,20 +64,13 @@ impl PipelineCore {
             .map(|c| Roi::of_camera(c, DEFAULT_DEPTH_M))
             .collect();
         let mut stream =
-            LidarStream::new(super::sources::stream_config(rig, config.reorder_packets)?).map_err(
-                |e| PipelineError::Config {
-                    field: "rig.lidar",
-                    reason: e.to_string(),
-                },
-            )?;
+            LidarStream::new(super::sources::stream_config(rig, config.reorder_packets)?)
+                .map_err(|e| PipelineError::config_caused("rig.lidar", "scan assembly", e))?;
         // Every camera's sector is watched, views or not: the sweep leaving
         // it sets the camera's target.
         let sector_cameras = register_sectors(&rois, &mut stream)?;
-        let decider =
-            Decider::new(rig, rois, sector_cameras, config).map_err(|e| PipelineError::Config {
-                field: "sync",
-                reason: e.to_string(),
-            })?;
+        let decider = Decider::new(rig, rois, sector_cameras, config)
+            .map_err(|e| PipelineError::config_caused("sync", "synchronizer", e))?;
         Ok(PipelineCore {
             stream,
             product_watch: ProductWatch::default(),
@@ -197,16 +190,19 @@ fn register_sectors(rois: &[Roi], stream: &mut LidarStream) -> Result<Vec<usize>
     for (camera, roi) in rois.iter().enumerate() {
         let id = assembler
             .register_sector(roi.min_deg as f32, roi.max_deg as f32)
-            .map_err(|e| PipelineError::Config {
-                field: "rig.camera",
-                reason: format!("camera {camera} ROI as a LiDAR sector: {e}"),
+            .map_err(|e| {
+                PipelineError::config_caused(
+                    "rig.camera",
+                    format!("camera {camera} ROI as a LiDAR sector"),
+                    e,
+                )
             })?;
         // Ids are handed out in registration order.
         if id.index() != cameras.len() {
-            return Err(PipelineError::Config {
-                field: "rig.camera",
-                reason: format!("sector id {} for camera {camera}", id.index()),
-            });
+            return Err(PipelineError::config(
+                "rig.camera",
+                format!("sector id {} for camera {camera}", id.index()),
+            ));
         }
         cameras.push(camera);
     }

@@ -73,18 +73,17 @@ pub(super) fn start(
     let (LidarSource::Pcap { path, .. }, CameraSource::Recording { dir, .. }) =
         (&config.lidar, &config.cameras)
     else {
-        return Err(PipelineError::Config {
-            field: "rate",
-            reason: "as-fast-as-possible needs both a pcap and camera recordings".to_owned(),
-        });
+        return Err(PipelineError::config(
+            "rate",
+            "as-fast-as-possible needs both a pcap and camera recordings",
+        ));
     };
     if config.record.is_some() {
-        return Err(PipelineError::Config {
-            field: "record",
-            reason: "recording the inputs of an as-fast-as-possible replay would only copy \
-                     them; replay in real time to record"
-                .to_owned(),
-        });
+        return Err(PipelineError::config(
+            "record",
+            "recording the inputs of an as-fast-as-possible replay would only copy them; \
+             replay in real time to record",
+        ));
     }
     let rig = &config.rig;
     let cams = rig.cameras.len();
@@ -111,7 +110,8 @@ pub(super) fn start(
         let rdir = dir.join(&cam.name);
         let recording = Recording::open(&rdir).map_err(|e| PipelineError::Camera {
             camera: cam.name.clone(),
-            reason: format!("recording {}: {e}", rdir.display()),
+            reason: format!("recording {}", rdir.display()),
+            source: Some(e.into()),
         })?;
         cameras.push(CameraReplay {
             recording,

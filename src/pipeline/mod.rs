@@ -304,7 +304,13 @@ pub struct Summary {
     pub replay_clock: Option<ReplayClock>,
 }
 
-/// Why the pipeline could not start or had to stop.
+/// The error a [`PipelineError`] was caused by, kept for its chain.
+pub type ErrorSource = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Why the pipeline could not start or had to stop. Each variant says
+/// what failed in words and keeps the error that caused it as its
+/// [`source`](std::error::Error::source), so `{:#}` (anyhow) prints the
+/// whole chain.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PipelineError {
@@ -315,6 +321,9 @@ pub enum PipelineError {
         field: &'static str,
         /// What is wrong.
         reason: String,
+        /// The library's own error, when one said so.
+        #[source]
+        source: Option<ErrorSource>,
     },
     /// A LiDAR source could not be opened.
     #[error("LiDAR source {source_desc}: {reason}")]
@@ -323,6 +332,9 @@ pub enum PipelineError {
         source_desc: String,
         /// What failed.
         reason: String,
+        /// The underlying error (socket, pcap), if any.
+        #[source]
+        source: Option<ErrorSource>,
     },
     /// A camera recording could not be opened.
     #[error("camera {camera}: {reason}")]
@@ -331,9 +343,12 @@ pub enum PipelineError {
         camera: String,
         /// What failed.
         reason: String,
+        /// The underlying error (the recording's), if any.
+        #[source]
+        source: Option<ErrorSource>,
     },
     /// A publisher could not be created.
-    #[error("transport: {0}")]
+    #[error("transport")]
     Transport(#[from] crate::transport::TransportError),
     /// Recording the inputs failed at start.
     #[error(transparent)]
@@ -345,7 +360,34 @@ pub enum PipelineError {
         thread: &'static str,
         /// What happened.
         reason: String,
+        /// The underlying error, if any.
+        #[source]
+        source: Option<ErrorSource>,
     },
+}
+
+impl PipelineError {
+    /// A configuration inconsistency found here, with no other error.
+    pub(crate) fn config(field: &'static str, reason: impl Into<String>) -> PipelineError {
+        PipelineError::Config {
+            field,
+            reason: reason.into(),
+            source: None,
+        }
+    }
+
+    /// A configuration a library refused with `source`.
+    pub(crate) fn config_caused(
+        field: &'static str,
+        reason: impl Into<String>,
+        source: impl Into<ErrorSource>,
+    ) -> PipelineError {
+        PipelineError::Config {
+            field,
+            reason: reason.into(),
+            source: Some(source.into()),
+        }
+    }
 }
 
 /// Sender of [`PipelineEvent`]s.
@@ -379,7 +421,8 @@ pub fn run_blocking(
         .build()
         .map_err(|e| PipelineError::Thread {
             thread: "tokio runtime",
-            reason: e.to_string(),
+            reason: "cannot be built".to_owned(),
+            source: Some(e.into()),
         })?;
     rt.block_on(async move {
         let watch = stop.clone();

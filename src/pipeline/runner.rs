@@ -62,10 +62,7 @@ pub(super) async fn start(
     sources::check_rates(&config.lidar, &config.cameras)?;
     let rig = &config.rig;
     if rig.cameras.is_empty() {
-        return Err(PipelineError::Config {
-            field: "rig.camera",
-            reason: "the rig has no camera".to_owned(),
-        });
+        return Err(PipelineError::config("rig.camera", "the rig has no camera"));
     }
     if config.replay_rate() == Some(ReplayRate::AsFastAsPossible) {
         return super::fast::start(config, stop, events);
@@ -422,12 +419,14 @@ impl Running {
         .await
         .map_err(|e| PipelineError::Thread {
             thread: "join",
-            reason: e.to_string(),
+            reason: "the joining task failed".to_owned(),
+            source: Some(e.into()),
         })?;
         if let Some(name) = joined.first() {
             return Err(PipelineError::Thread {
                 thread: name,
                 reason: "panicked".to_owned(),
+                source: None,
             });
         }
         Ok(Summary {
@@ -464,10 +463,8 @@ pub(super) fn open_transport(
 ) -> Result<(FusedLayout, FusePublishers), PipelineError> {
     let rig = &config.rig;
     let sizes: Vec<(u32, u32)> = rig.cameras.iter().map(|c| (c.width, c.height)).collect();
-    let layout = FusedLayout::new(&sizes, &LayerKind::ALL).map_err(|e| PipelineError::Config {
-        field: "rig.camera",
-        reason: format!("fused layout: {e}"),
-    })?;
+    let layout = FusedLayout::new(&sizes, &LayerKind::ALL)
+        .map_err(|e| PipelineError::config_caused("rig.camera", "fused layout", e))?;
     let node = format!("hydraview-{}", std::process::id());
     let fused = FusedPublisher::builder()
         .prefix(&config.prefix)

@@ -52,15 +52,9 @@ pub(super) fn stream_config(
     let model = if rig.lidar.model.eq_ignore_ascii_case("auto") {
         None
     } else {
-        Some(
-            rig.lidar
-                .model
-                .parse::<Model>()
-                .map_err(|e| PipelineError::Config {
-                    field: "rig.lidar.model",
-                    reason: format!("{}: {e}", rig.lidar.model),
-                })?,
-        )
+        Some(rig.lidar.model.parse::<Model>().map_err(|e| {
+            PipelineError::config_caused("rig.lidar.model", format!("`{}`", rig.lidar.model), e)
+        })?)
     };
     Ok(StreamConfig {
         decoder: DecoderConfig {
@@ -96,7 +90,7 @@ impl Capture {
             span = Some(CaptureSpan::extended(span, p?));
         }
         let span =
-            span.ok_or_else(|| capture_error(path, "no timed Velodyne data packets".to_owned()))?;
+            span.ok_or_else(|| capture_error(path, "no timed Velodyne data packets", None))?;
         Ok(Capture {
             path: path.to_path_buf(),
             span,
@@ -109,10 +103,15 @@ impl Capture {
     }
 }
 
-fn capture_error(path: &Path, reason: String) -> PipelineError {
+fn capture_error(
+    path: &Path,
+    reason: &str,
+    source: Option<velodyne::pcap::PcapError>,
+) -> PipelineError {
     PipelineError::Lidar {
         source_desc: format!("pcap {}", path.display()),
-        reason,
+        reason: reason.to_owned(),
+        source: source.map(Into::into),
     }
 }
 
@@ -125,8 +124,8 @@ pub(super) struct CapturePackets {
 
 impl CapturePackets {
     fn open(path: &Path) -> Result<CapturePackets, PipelineError> {
-        let stream =
-            velodyne::pcap::open_stream(path).map_err(|e| capture_error(path, e.to_string()))?;
+        let stream = velodyne::pcap::open_stream(path)
+            .map_err(|e| capture_error(path, "cannot be opened", Some(e)))?;
         Ok(CapturePackets {
             stream,
             path: path.to_path_buf(),
@@ -139,7 +138,7 @@ impl CapturePackets {
     pub fn next_packet(&mut self) -> Option<Result<u64, PipelineError>> {
         loop {
             match self.stream.next_datagram()? {
-                Err(e) => return Some(Err(capture_error(&self.path, e.to_string()))),
+                Err(e) => return Some(Err(capture_error(&self.path, "cannot be read", Some(e)))),
                 Ok(d) if d.payload.len() == DATA_PACKET_LEN => {
                     if let Some(ts) = d.ts_ns {
                         self.payload.clear();
@@ -170,7 +169,8 @@ pub(super) fn spawn_pcap_sender(
     let socket = UdpSocket::bind(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0)).map_err(|e| {
         PipelineError::Lidar {
             source_desc: "pcap replay socket".to_owned(),
-            reason: format!("bind 127.0.0.1:0: {e}"),
+            reason: "bind 127.0.0.1:0".to_owned(),
+            source: Some(e.into()),
         }
     })?;
     let mut packets = capture.packets()?;
@@ -217,7 +217,8 @@ pub(super) fn spawn<F: FnOnce() + Send + 'static>(
         .spawn(f)
         .map_err(|e| PipelineError::Thread {
             thread: name,
-            reason: e.to_string(),
+            reason: "cannot be started".to_owned(),
+            source: Some(e.into()),
         })
 }
 
@@ -241,7 +242,8 @@ pub(super) fn bind_receiver(
         .build()
         .map_err(|e| PipelineError::Lidar {
             source_desc: format!("UDP {bind}"),
-            reason: e.to_string(),
+            reason: "cannot receive".to_owned(),
+            source: Some(e.into()),
         })?;
     // Linux reports twice what was granted (half pays its bookkeeping), so
     // half of it is what the request is compared with.
@@ -329,7 +331,8 @@ pub(super) fn camera_inputs(
                 let rdir = dir.join(&cam.name);
                 let rec = Recording::open(&rdir).map_err(|e| PipelineError::Camera {
                     camera: cam.name.clone(),
-                    reason: format!("recording {}: {e}", rdir.display()),
+                    reason: format!("recording {}", rdir.display()),
+                    source: Some(e.into()),
                 })?;
                 if (rec.width, rec.height) != (cam.width, cam.height) {
                     return Err(PipelineError::Camera {
@@ -342,12 +345,14 @@ pub(super) fn camera_inputs(
                             cam.width,
                             cam.height
                         ),
+                        source: None,
                     });
                 }
                 let first = rec.frames.first().map(|f| f.meta.time_ns).ok_or_else(|| {
                     PipelineError::Camera {
                         camera: cam.name.clone(),
                         reason: format!("recording {} has no frames", rdir.display()),
+                        source: None,
                     }
                 })?;
                 let clock = clock.unwrap_or(ReplayClock {
@@ -400,10 +405,10 @@ pub(super) fn check_rates(
     ];
     if let [Some(a), Some(b)] = rates {
         if a != b {
-            return Err(PipelineError::Config {
-                field: "cameras.rate",
-                reason: format!("{b:?} differs from the LiDAR replay's {a:?}"),
-            });
+            return Err(PipelineError::config(
+                "cameras.rate",
+                format!("{b:?} differs from the LiDAR replay's {a:?}"),
+            ));
         }
     }
     if rates.contains(&Some(ReplayRate::AsFastAsPossible)) {
@@ -412,11 +417,10 @@ pub(super) fn check_rates(
             (LidarSource::Pcap { .. }, CameraSource::Recording { .. })
         );
         if !both {
-            return Err(PipelineError::Config {
-                field: "rate",
-                reason: "as-fast-as-possible needs both the LiDAR and the cameras replayed"
-                    .to_owned(),
-            });
+            return Err(PipelineError::config(
+                "rate",
+                "as-fast-as-possible needs both the LiDAR and the cameras replayed",
+            ));
         }
     }
     Ok(())
