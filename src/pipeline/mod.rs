@@ -6,7 +6,7 @@
 //!
 //! ```text
 //!  real time (runner.rs, realtime.rs):
-//!   LiDAR UDP ─recvmmsg─▶ ┐  [tokio core task]            ┌─views─▶ ┐ [hv-outputs thread]
+//!   LiDAR UDP ─recvmmsg─▶ ┐  [hv-core: tokio task]          ┌─views─▶ ┐ [hv-outputs thread]
 //!   (or a pcap sent over  │   PipelineCore:                │ drop-   │  views: decode into the
 //!    loopback UDP)        ├─▶ stream → sectors, scans  ────┤ oldest  ├─▶ fused sample held for
 //!   cameras ─V4L2/rec.─▶  │   synchronizers (deadlines)    │         │  the revolution, fuse,
