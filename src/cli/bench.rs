@@ -275,11 +275,10 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     config.lidar_delay_ns = super::demo::lidar_delay_ns(&source);
     config.stream_views = !args.no_views;
     if let Some(ms) = args.view_max_wait_ms {
-        anyhow::ensure!(
-            ms.is_finite() && (0.0..=100.0).contains(&ms),
-            "--view-max-wait-ms must be in [0, 100], got {ms}"
+        config.sync.max_wait_after_sweep_ns = Some(
+            hydraview::sync::SyncConfig::wait_after_sweep_from_ms(ms)
+                .with_context(|| format!("--view-max-wait-ms {ms}"))?,
         );
-        config.sync.max_wait_after_sweep_ns = Some((ms * 1e6) as u64);
     }
     if let Some(n) = args.reorder_packets {
         config.reorder_packets = n;

@@ -296,18 +296,19 @@ impl ConfigFile {
         };
         let view_max_wait = match self.sync.view_max_wait_ms {
             None => None,
-            Some(ms) if ms.is_finite() && (0.0..=100.0).contains(&ms) => {
-                Some(Duration::from_secs_f64(ms / 1000.0))
-            }
-            Some(ms) => {
-                return Err(ctx.err(
-                    "sync.view_max_wait_ms",
-                    format!(
-                        "must be in [0, 100] ms (leave it out to wait for the nearest frame), \
-                         got {ms}"
-                    ),
-                ))
-            }
+            Some(ms) => match crate::sync::SyncConfig::wait_after_sweep_from_ms(ms) {
+                Ok(ns) => Some(Duration::from_nanos(ns)),
+                Err(_) => {
+                    return Err(ctx.err(
+                        "sync.view_max_wait_ms",
+                        format!(
+                            "must be in [0, {}] ms (leave it out to wait for the nearest \
+                             frame), got {ms}",
+                            crate::sync::MAX_WAIT_AFTER_SWEEP_NS / 1_000_000
+                        ),
+                    ))
+                }
+            },
         };
         let sync = sync(&ctx, self.sync)?;
         if let (LidarInput::Pcap { pace: a, .. }, CameraInput::Recording { pace: b, .. }) =

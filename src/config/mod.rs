@@ -31,15 +31,13 @@ pub const VELODYNE_DATA_PORT: u16 = 2368;
 /// ride out a stalled consumer without loss.
 pub const DEFAULT_RECV_BUFFER_BYTES: usize = 8 << 20;
 
-/// Default `pipeline.reorder_packets`: the LiDAR driver's own default.
-/// Each packet of tolerance holds every scan and sector back by one packet
-/// interval (1.33 ms for a VLP-16 in single-return mode); 0 suits a sensor
-/// wired straight to the computer, where packets cannot overtake each
-/// other.
-pub const DEFAULT_REORDER_PACKETS: u32 = 2;
+/// Default `pipeline.reorder_packets`: the LiDAR driver's own default
+/// (the driver defines it, with its reason). 0 suits a sensor wired
+/// straight to the computer, where packets cannot overtake each other.
+pub const DEFAULT_REORDER_PACKETS: u32 = velodyne::scan::DEFAULT_REORDER_WINDOW;
 
-/// Largest `pipeline.reorder_packets` the scan assembler accepts.
-pub const MAX_REORDER_PACKETS: u32 = 16;
+/// Largest `pipeline.reorder_packets`: the scan assembler's limit.
+pub const MAX_REORDER_PACKETS: u32 = velodyne::scan::MAX_REORDER_WINDOW;
 
 /// Default `transport.max_subscribers`: the `fused` service's own default
 /// ([`crate::transport::Qos::FRAMES`]).

@@ -6,10 +6,10 @@
 //!
 //! ```text
 //!  real time (runner.rs, realtime.rs):
-//!   LiDAR UDP ─recvmmsg─▶ ┐  [hv-core: tokio task]          ┌─views─▶ ┐ [hv-outputs thread]
+//!   LiDAR UDP ─recvmmsg─▶ ┐  [hv-core: tokio task]        ┌─views─▶ ┐ [hv-outputs thread]
 //!   (or a pcap sent over  │   PipelineCore:                │ drop-   │  views: decode into the
 //!    loopback UDP)        ├─▶ stream → sectors, scans  ────┤ oldest  ├─▶ fused sample held for
-//!   cameras ─V4L2/rec.─▶  │   synchronizers (deadlines)    │         │  the revolution, fuse,
+//!   cameras ─V4L2/rec.─▶  │   one decider (deadlines)      │         │  the revolution, fuse,
 //!   [tokio] CameraTask    ┘   handle_timeout/poll_output   └─scans─▶ ┘  send; scans: fuse, send
 //!     → FrameRing ─stamps─▶                                             (+ points, ROS outputs)
 //!
@@ -20,9 +20,9 @@
 //! With the streaming views on (the default), each camera's view leaves
 //! as soon as the sweep has left its sector and its frame is there; its
 //! frame is decoded into the fused sample held for that revolution and
-//! copied into the `view/<i>` sample, and at scan end only the frames not
-//! decoded yet (the camera whose sector ends after the cut, or a frame
-//! the whole-scan decision chose differently) are decoded.
+//! copied into the `view/<i>` sample; at scan end only the frame of the
+//! camera whose sector the cut splits (its view comes after the scan) is
+//! still to decode, and its view then copies it from the fused frame.
 //!
 //! Call [`run`] with a [`PipelineConfig`], a shutdown future and optionally
 //! a channel for [`PipelineEvent`]s (READY/WATCHDOG/STATUS for systemd, the

@@ -137,7 +137,26 @@ impl Default for SyncConfig {
     }
 }
 
+/// Longest [`SyncConfig::max_wait_after_sweep_ns`] a configuration may ask
+/// for: past 100 ms (a revolution at 10 Hz) the next revolution's sector
+/// is swept before this one's decision, and a bound that long is no bound.
+pub const MAX_WAIT_AFTER_SWEEP_NS: u64 = 100_000_000;
+
 impl SyncConfig {
+    /// The wait bound from milliseconds as a config file or a command line
+    /// gives them: finite and in `[0, MAX_WAIT_AFTER_SWEEP_NS]`.
+    pub fn wait_after_sweep_from_ms(ms: f64) -> Result<u64, SyncError> {
+        let max_ms = MAX_WAIT_AFTER_SWEEP_NS as f64 / 1e6;
+        if ms.is_finite() && (0.0..=max_ms).contains(&ms) {
+            Ok((ms * 1e6).round() as u64)
+        } else {
+            Err(SyncError::InvalidConfig {
+                field: "max_wait_after_sweep_ns",
+                reason: "must be finite, from 0 to MAX_WAIT_AFTER_SWEEP_NS",
+            })
+        }
+    }
+
     /// Checks the values that would make the synchronizer meaningless.
     pub fn validate(&self) -> Result<(), SyncError> {
         let bad = |field: &'static str, reason: &'static str| {
@@ -160,6 +179,15 @@ impl SyncConfig {
         }
         if self.stale_after_ns == 0 {
             return bad("stale_after_ns", "must be > 0");
+        }
+        if self
+            .max_wait_after_sweep_ns
+            .is_some_and(|w| w > MAX_WAIT_AFTER_SWEEP_NS)
+        {
+            return bad(
+                "max_wait_after_sweep_ns",
+                "must be at most MAX_WAIT_AFTER_SWEEP_NS",
+            );
         }
         if self
             .max_wait_after_sweep_ns

@@ -41,7 +41,8 @@ pub struct ScanConfig {
     /// Packets of reordering tolerated: a scan or sector is closed only
     /// once the sweep is this many packet intervals past its end, so a
     /// packet overtaken by that many neighbours is still merged in place.
-    /// 0 closes on the first point past the edge; at most 16.
+    /// 0 closes on the first point past the edge; at most
+    /// [`MAX_REORDER_WINDOW`], [`DEFAULT_REORDER_WINDOW`] by default.
     pub reorder_window: u32,
     /// A jump of device time (µs) beyond which the sensor is taken to have
     /// rebooted or its clock to have stepped: the open scans are closed as
@@ -56,13 +57,23 @@ pub struct ScanConfig {
     pub history_deg: f32,
 }
 
+/// Default [`ScanConfig::reorder_window`]: two packets of reordering, what a
+/// switch between the sensor and the computer may cause; each holds every
+/// scan and sector back by one packet interval (1.33 ms for a VLP-16).
+pub const DEFAULT_REORDER_WINDOW: u32 = 2;
+
+/// Largest [`ScanConfig::reorder_window`]: beyond it scans lag by a large
+/// part of a revolution and a sector's sweep could leave the point history
+/// before it is reported.
+pub const MAX_REORDER_WINDOW: u32 = 16;
+
 impl Default for ScanConfig {
     fn default() -> Self {
         ScanConfig {
             cut_azimuth_deg: 180.0,
             rpm: None,
             min_points: 1,
-            reorder_window: 2,
+            reorder_window: DEFAULT_REORDER_WINDOW,
             reset_threshold_us: 2_000_000,
             hole_deg: 1.0,
             history_deg: 540.0,
@@ -84,7 +95,9 @@ pub enum ScanConfigError {
     Hole(f32),
     /// `reorder_window` so long that scans would lag by a large part of a
     /// revolution and sector sweeps would leave the history unreported.
-    #[error("scan config: reorder_window = {0} packets is above the limit of 16")]
+    #[error(
+        "scan config: reorder_window = {0} packets is above the limit of {MAX_REORDER_WINDOW}"
+    )]
     ReorderWindow(u32),
     /// `history_deg` cannot hold a revolution.
     #[error("scan config: history_deg = {0} must be in [360, 3600]")]
@@ -102,7 +115,7 @@ impl ScanConfig {
                 return Err(ScanConfigError::Rpm(rpm));
             }
         }
-        if self.reorder_window > 16 {
+        if self.reorder_window > MAX_REORDER_WINDOW {
             return Err(ScanConfigError::ReorderWindow(self.reorder_window));
         }
         if !(self.hole_deg > 0.0 && self.hole_deg < 360.0) {
