@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # CI: every fuzz target for about a minute (FUZZ_SECONDS, default 50), so a parser
-# regression that crashes on known-bad shapes fails the build. With 11
+# regression that crashes on known-bad shapes fails the build. With 12
 # targets at 50 s that is ~9 min of fuzzing plus one instrumented build
 # (~13 min cold on 2 cores; cache fuzz/target). Installs cargo-fuzz when
 # missing; fails on any crash (run.sh exits non-zero).

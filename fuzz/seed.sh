@@ -162,6 +162,16 @@ for i in range(16):
                  f"horiz_offset_correction: 0.0}}")
 lines += ["num_lasers: 16", "distance_resolution: 0.002", ""]
 put("velodyne_calibration", "\n".join(lines).encode())
+
+# ROS 2 CDR messages as rosbags serializes them (crates/ros2-msgs' fixtures),
+# behind the selector byte of each decoder (0 image, 1 scan, 2 odometry).
+fixtures = os.path.join(root, "crates", "ros2-msgs", "tests", "fixtures")
+for sel, name in [(0, "compressed_image"), (1, "velodyne_scan"), (2, "odometry")]:
+    p = os.path.join(fixtures, name + ".cdr")
+    if os.path.exists(p):
+        b = open(p, "rb").read()
+        put("ros2_cdr", bytes([sel]) + b)
+        put("ros2_cdr", bytes([sel]) + b[: len(b) // 2])
 PY
 
 for t in "$out"/*/; do
