@@ -16,8 +16,9 @@ use super::{
     DEFAULT_MAX_VIEW_SUBSCRIBERS, DEFAULT_RECV_BUFFER_BYTES, DEFAULT_REORDER_PACKETS,
     MAX_REORDER_PACKETS, VELODYNE_DATA_PORT,
 };
-use crate::pipeline::{McapConfig, RosOutputConfig};
+use crate::pipeline::{McapConfig, Ros2Config, RosOutputConfig};
 use crate::rig::Rig;
+use ros2_dds::DdsConfig;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -39,6 +40,8 @@ pub(super) struct ConfigFile {
     record: RecordSection,
     #[serde(default)]
     foxglove: FoxgloveSection,
+    #[serde(default)]
+    ros2: Ros2Section,
     #[serde(default)]
     logging: LoggingSection,
     #[serde(default)]
@@ -107,6 +110,18 @@ struct RecordSection {
 struct FoxgloveSection {
     listen: Option<String>,
     namespace: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Ros2Section {
+    enabled: Option<bool>,
+    domain_id: Option<i64>,
+    namespace: Option<String>,
+    interface: Option<String>,
+    multicast: Option<bool>,
+    peers: Option<Vec<String>>,
+    odometry_topic: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -270,6 +285,59 @@ fn reject_keys(
     Ok(())
 }
 
+impl Ros2Section {
+    /// `[ros2]`: the DDS output, if enabled.
+    fn config(&self, ctx: &Ctx) -> Result<Option<Ros2Config>, ConfigError> {
+        if !self.enabled.unwrap_or(false) {
+            return Ok(None);
+        }
+        let mut dds = DdsConfig::default();
+        if let Some(d) = self.domain_id {
+            dds.domain_id = u16::try_from(d)
+                .ok()
+                .filter(|d| *d <= ros2_dds::config::MAX_DOMAIN_ID)
+                .ok_or_else(|| {
+                    ctx.err(
+                        "ros2.domain_id",
+                        format!(
+                            "{d} is out of range (0..={}; ROS 2 on Linux: 0..=101)",
+                            ros2_dds::config::MAX_DOMAIN_ID
+                        ),
+                    )
+                })?;
+        }
+        if let Some(i) = &self.interface {
+            if i.trim().is_empty() {
+                return Err(ctx.err("ros2.interface", "empty; leave it out for every interface"));
+            }
+            dds.interface = Some(i.trim().to_owned());
+        }
+        dds.multicast = self.multicast.unwrap_or(dds.multicast);
+        for p in self.peers.iter().flatten() {
+            dds.peers.push(p.trim().parse::<IpAddr>().map_err(|e| {
+                ctx.err(
+                    "ros2.peers",
+                    format!("`{p}` is not an IP address ({e}); e.g. \"127.0.0.1\""),
+                )
+            })?);
+        }
+        let odometry_topic = match self.odometry_topic.as_deref().map(str::trim) {
+            None => None,
+            Some(t) if t.starts_with('/') && t.len() > 1 => Some(t.to_owned()),
+            Some(t) => {
+                return Err(ctx.err(
+                    "ros2.odometry_topic",
+                    format!("`{t}` is not an absolute ROS 2 topic name, e.g. \"/odom\""),
+                ))
+            }
+        };
+        Ok(Some(Ros2Config {
+            dds,
+            odometry_topic,
+        }))
+    }
+}
+
 impl ConfigFile {
     pub(super) fn into_config(self, path: &Path) -> Result<DaemonConfig, ConfigError> {
         let dir = path
@@ -413,22 +481,32 @@ impl ConfigFile {
         })
     }
 
-    /// `[record] mcap` and `[foxglove]`: the ROS 2 outputs, with the one
-    /// namespace they share.
+    /// `[record] mcap`, `[foxglove]` and `[ros2]`: the ROS 2 outputs,
+    /// with the one namespace they share.
     fn ros(&self, ctx: &Ctx) -> Result<RosOutputConfig, ConfigError> {
-        let namespace = match (&self.record.namespace, &self.foxglove.namespace) {
-            (Some(a), Some(b)) if a != b => {
-                return Err(ctx.err(
-                    "foxglove.namespace",
-                    format!(
-                        "`{b}` differs from record.namespace `{a}`; the ROS outputs share one \
-                         namespace, give it once"
-                    ),
-                ))
+        let given = [
+            ("record.namespace", &self.record.namespace),
+            ("foxglove.namespace", &self.foxglove.namespace),
+            ("ros2.namespace", &self.ros2.namespace),
+        ];
+        let mut namespace: Option<(&str, &String)> = None;
+        for (field, value) in given {
+            let Some(value) = value else { continue };
+            match namespace {
+                Some((first, n)) if n != value => {
+                    return Err(ctx.err(
+                        field,
+                        format!(
+                            "`{value}` differs from {first} `{n}`; the ROS outputs share one \
+                             namespace, give it once"
+                        ),
+                    ))
+                }
+                Some(_) => {}
+                None => namespace = Some((field, value)),
             }
-            (Some(n), _) | (None, Some(n)) => n.clone(),
-            (None, None) => String::new(),
-        };
+        }
+        let namespace = namespace.map(|(_, n)| n.clone()).unwrap_or_default();
         let foxglove = match self.foxglove.listen.as_deref() {
             None => None,
             Some(s) => Some(s.parse::<SocketAddr>().map_err(|e| {
@@ -442,6 +520,7 @@ impl ConfigFile {
             namespace,
             mcap: self.record.mcap(ctx)?,
             foxglove,
+            ros2: self.ros2.config(ctx)?,
         })
     }
 

@@ -36,6 +36,7 @@ use ros2_msgs::{CdrEncode, RosMessage};
 use velodyne::scan::Scan;
 
 use super::fuse_stage::CameraCtx;
+use super::ros_dds::{DdsSink, Ros2Config};
 use super::stats::{Counter, PipelineStats};
 use crate::export::{self, Topics, UtcMapping, LIDAR_FRAME};
 use crate::fusion::ColoredPoint;
@@ -81,12 +82,14 @@ pub struct RosOutputConfig {
     pub mcap: Option<McapConfig>,
     /// Serve live over the Foxglove WebSocket protocol on this address.
     pub foxglove: Option<SocketAddr>,
+    /// Publish on ROS 2 over DDS.
+    pub ros2: Option<Ros2Config>,
 }
 
 impl RosOutputConfig {
     /// Whether any ROS output is configured.
     pub fn any(&self) -> bool {
-        self.mcap.is_some() || self.foxglove.is_some()
+        self.mcap.is_some() || self.foxglove.is_some() || self.ros2.is_some()
     }
 }
 
@@ -140,6 +143,10 @@ pub(super) struct RosOutput {
     /// have taken is counted as dropped.
     mcap_failed: bool,
     live: Option<LiveSink>,
+    dds: Option<DdsSink>,
+    /// UTC of the current fused frame's scan end: the DDS source timestamp
+    /// of its messages (what a subscriber's latency is measured from).
+    frame_end_utc_ns: u64,
     utc: UtcMapping,
     rig: Rig,
     names: Vec<String>,
@@ -204,10 +211,16 @@ impl RosOutput {
             .as_ref()
             .and_then(|m| start_mcap(m, &table, &topics, metadata(rig, &topics, utc)));
         let live = config.foxglove.and_then(|addr| start_live(addr, &table));
+        let dds = config
+            .ros2
+            .as_ref()
+            .and_then(|c| DdsSink::start(c, table.defs.iter().map(|(n, t, _)| (n.as_str(), *t))));
         RosOutput {
             mcap_failed: config.mcap.is_some() && mcap.is_none(),
             mcap,
             live,
+            dds,
+            frame_end_utc_ns: 0,
             utc,
             rig: rig.clone(),
             names: rig.cameras.iter().map(|c| c.name.clone()).collect(),
@@ -248,6 +261,7 @@ impl RosOutput {
             self.stats.bump(Counter::mcap_dropped);
         }
         self.mcap.is_some()
+            || self.dds.is_some()
             || self.live.as_ref().is_some_and(|l| {
                 l.channels
                     .get(topic.0)
@@ -261,6 +275,16 @@ impl RosOutput {
                 live.server.publish(c, stamp_utc_ns, &data);
             }
         }
+        let data = match &self.dds {
+            Some(dds) => {
+                let keep = self.mcap.is_some();
+                match dds.send(topic.0, self.frame_end_utc_ns, data, keep, &self.stats) {
+                    Some(d) => d,
+                    None => return,
+                }
+            }
+            None => data,
+        };
         let Some(mcap) = self.mcap.as_mut() else {
             return;
         };
@@ -297,6 +321,7 @@ impl RosOutput {
         cameras: &[CameraCtx],
     ) {
         let scan_utc = self.utc.utc_ns(scan.start_ns);
+        self.frame_end_utc_ns = self.utc.utc_ns(scan.end_ns);
         if self
             .static_at_ns
             .is_none_or(|t| scan.start_ns.saturating_sub(t) >= STATIC_EVERY_NS)
@@ -395,6 +420,7 @@ impl Drop for RosOutput {
             );
             live.server.shutdown();
         }
+        self.dds = None;
         if let Some(mcap) = self.mcap.take() {
             // The raw-input recorder may still hold the recording; the last
             // one to let go closes the file (with its summary).
@@ -599,7 +625,7 @@ impl Drop for RawInputs {
 }
 
 /// `error: cause: cause…`, the whole source chain on one log line.
-fn error_chain(e: &dyn std::error::Error) -> String {
+pub(super) fn error_chain(e: &dyn std::error::Error) -> String {
     let mut s = e.to_string();
     let mut next = e.source();
     while let Some(cause) = next {

@@ -263,6 +263,11 @@ pub struct Counters {
     /// Messages the MCAP recording could not take (queue full, recording
     /// stopped on an error, image gone from its ring).
     pub mcap_dropped: u64,
+    /// Messages handed to the ROS 2 (DDS) publisher.
+    pub ros2_messages: u64,
+    /// Messages the ROS 2 publisher dropped: replaced in their topic's
+    /// slot by a newer one before they were written.
+    pub ros2_dropped: u64,
 }
 
 macro_rules! atomic_counters {
@@ -310,6 +315,8 @@ atomic_counters!(
     view_decodes_shared,
     mcap_messages,
     mcap_dropped,
+    ros2_messages,
+    ros2_dropped,
 );
 
 /// Shared statistics: atomics for counters, a mutex per histogram (each is
