@@ -118,7 +118,7 @@ fn cyclone_dds_decodes_clouds_camera_info_and_a_late_tf_static() {
     });
 
     let names: Vec<&str> = rig.cameras.iter().map(|c| c.name.as_str()).collect();
-    let sub = Command::new(&py)
+    let mut sub = Command::new(&py)
         .arg(SUBSCRIBER)
         .args(["--domain", &domain.to_string()])
         .args(["--cameras", &names.join(",")])
@@ -129,14 +129,14 @@ fn cyclone_dds_decodes_clouds_camera_info_and_a_late_tf_static() {
         .spawn()
         .unwrap();
     // The subscriber's interpreter and readers come up before the replay.
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let stderr = wait_ready(&mut sub);
     let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
     let out = sub.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
         "subscriber failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
+        stderr.join().unwrap()
     );
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON line");
     let c = &summary.counters;
@@ -149,11 +149,21 @@ fn cyclone_dds_decodes_clouds_camera_info_and_a_late_tf_static() {
     // A PointCloud2 per scan, from the first one the subscriber got.
     let recorded = recorded_clouds(&mcap_path);
     let clouds = v["clouds"].as_array().unwrap();
+    let lat: Vec<u64> = clouds
+        .iter()
+        .map(|c| c["latency_ns"].as_i64().unwrap_or(0).max(0) as u64 / 1_000_000)
+        .collect();
+    println!("cloud latencies (ms): {lat:?}");
     assert!(
         clouds.len() >= recorded.len() / 2,
-        "{} of {} clouds",
+        "{} of {} clouds; recorded stamps {:?}, received {:?}",
         clouds.len(),
-        recorded.len()
+        recorded.len(),
+        recorded.keys().collect::<Vec<_>>(),
+        clouds
+            .iter()
+            .map(|c| c["stamp_ns"].as_u64())
+            .collect::<Vec<_>>(),
     );
     let first = clouds[0]["stamp_ns"].as_u64().unwrap();
     let expected: Vec<(u64, u64)> = recorded.range(first..).map(|(s, w)| (*s, *w)).collect();
@@ -251,4 +261,295 @@ fn cyclone_dds_decodes_clouds_camera_info_and_a_late_tf_static() {
         (received - created) / 1_000_000
     );
     let _ = std::fs::remove_dir_all(&scratch);
+}
+
+/// The odometry input: a Cyclone DDS publisher of `nav_msgs/msg/Odometry`
+/// (`tests/ros2_dds/odometry_publisher.py`), received by the daemon's
+/// participant and polled from its feed as the motion-compensation stage
+/// will.
+#[test]
+fn odometry_from_cyclone_dds_reaches_the_feed() {
+    let Some(py) = python_common::python_with("cyclonedds", "cyclonedds") else {
+        return;
+    };
+    // Not the other test's domain: the two may run at once.
+    let domain = test_domain() + 1;
+    let publisher = ros2_dds::DdsPublisher::start(&loopback_dds(domain), Vec::new(), Some("/odom"))
+        .expect("DDS participant");
+    let feed = publisher.odometry().expect("odometry feed");
+    let stamp0: u64 = 1_700_000_000_000_000_000;
+    let out = Command::new(&py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/ros2_dds/odometry_publisher.py"
+        ))
+        .args(["--domain", &domain.to_string(), "--topic", "/odom"])
+        .args(["--count", "150", "--stamp0-ns", &stamp0.to_string()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "publisher failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let samples = feed.drain();
+    assert_eq!(feed.decode_errors(), 0);
+    // Discovery takes the first few; from the first received on, every
+    // one (reliable), each field as written.
+    assert!(samples.len() >= 100, "{} of 150 samples", samples.len());
+    let first = (samples[0].stamp_utc_ns - stamp0) / 20_000_000;
+    for (k, s) in samples.iter().enumerate() {
+        let i = first + k as u64;
+        assert_eq!(s.stamp_utc_ns, stamp0 + i * 20_000_000, "sample {k}");
+        assert_eq!(s.linear, [0.5 * i as f64, 0.1, 0.0]);
+        assert_eq!(s.angular, [0.0, 0.0, 0.01 * i as f64]);
+        assert_eq!(
+            (s.frame_id.as_str(), s.child_frame_id.as_str()),
+            ("odom", "base_link")
+        );
+    }
+    assert_eq!(
+        samples.last().map(|s| s.stamp_utc_ns),
+        Some(stamp0 + 149 * 20_000_000)
+    );
+    println!("odometry: {} of 150 samples, from #{first}", samples.len());
+    drop(publisher);
+}
+
+/// A velodyne cloud message of `points` points stamped `stamp_ns`.
+fn cloud_message(points: usize, stamp_ns: u64) -> Vec<u8> {
+    use ros2_msgs::point_cloud::{encode_velodyne_cloud, VelodynePoint};
+    let pts: Vec<VelodynePoint> = (0..points)
+        .map(|i| VelodynePoint {
+            x: i as f32,
+            y: 1.0,
+            z: 0.5,
+            intensity: 3.0,
+            ring: (i % 16) as u16,
+            time: 0.0,
+        })
+        .collect();
+    let mut buf = Vec::new();
+    encode_velodyne_cloud(
+        &ros2_msgs::std_msgs::Header::new(stamp_ns, "lidar"),
+        &pts,
+        &mut buf,
+    );
+    buf
+}
+
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+/// Garbage on the participant's ports — random datagrams, and random
+/// bytes behind a valid RTPS header — while it publishes: it keeps
+/// publishing, and the Cyclone DDS subscriber keeps receiving.
+#[test]
+fn garbage_on_the_dds_ports_does_not_stop_publishing() {
+    let Some(py) = python_with_cyclone() else {
+        return;
+    };
+    let domain = test_domain() + 2;
+    let topics = vec![ros2_dds::TopicSpec {
+        name: "/hydraview/points".into(),
+        type_name: "sensor_msgs/msg/PointCloud2".into(),
+        qos: ros2_dds::TopicQos::SensorData,
+    }];
+    let publisher =
+        ros2_dds::DdsPublisher::start(&loopback_dds(domain), topics, None).expect("participant");
+    let mut sub = Command::new(&py)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/ros2_dds/count_clouds.py"
+        ))
+        .args(["--domain", &domain.to_string(), "--idle", "1.5"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        // Its reader exists once it says so; discovery is then a matter
+        // of the first announcements.
+        use std::io::BufRead;
+        let mut line = String::new();
+        let stderr = sub.stderr.as_mut().unwrap();
+        std::io::BufReader::new(stderr)
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(line.trim(), "ready");
+    }
+
+    let ports = ros2_dds::rtps_ports(domain);
+    let pid = publisher.participant_id();
+    let targets = [
+        ports.discovery_unicast + 2 * pid,
+        ports.user_unicast + 2 * pid,
+    ];
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    // xorshift: reproducible garbage without a dependency.
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64 ^ u64::from(std::process::id());
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let id = ros2_dds::TopicId(0);
+    let mut garbage_sent = 0u32;
+    // 6 s at 20 Hz: 2 s before, 2 s during, 2 s after the garbage.
+    for i in 0..120u64 {
+        publisher.offer(id, cloud_message(1000, 1_000 + i), Some(wall_ns()));
+        if (40..80).contains(&i) {
+            for _ in 0..50 {
+                let len = (next() % 1400) as usize;
+                let mut d: Vec<u8> = (0..len).map(|_| next() as u8).collect();
+                if next() % 2 == 0 && len >= 20 {
+                    // RTPS 2.3 header, random GUID prefix, random submessages.
+                    d[..8].copy_from_slice(b"RTPS\x02\x03\x01\x0f");
+                }
+                let port = targets[(next() % 2) as usize];
+                if socket.send_to(&d, ("127.0.0.1", port)).is_ok() {
+                    garbage_sent += 1;
+                }
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let out = sub.wait_with_output_or_kill();
+    let stats = publisher.shutdown();
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON line");
+    let stamps: Vec<u64> = v["clouds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["stamp_ns"].as_u64().unwrap() - 1_000)
+        .collect();
+    println!(
+        "garbage: {garbage_sent} datagrams to ports {targets:?}; {} clouds received, from #{:?}; {stats:?}",
+        stamps.len(),
+        stamps.first()
+    );
+    assert!(garbage_sent > 1000);
+    assert_eq!(stats.write_errors, 0);
+    // Every cloud from the last before the garbage to the end arrived.
+    let expected: Vec<u64> = (39..120).collect();
+    let after: Vec<u64> = stamps.iter().copied().filter(|s| *s >= 39).collect();
+    assert_eq!(after, expected, "clouds lost around the garbage");
+}
+
+/// Waits for a subscriber script's "ready" line on stderr (its readers
+/// exist; discovery is then a matter of the first announcements); the rest
+/// of its stderr is collected by the returned thread.
+fn wait_ready(child: &mut std::process::Child) -> std::thread::JoinHandle<String> {
+    use std::io::{BufRead, Read};
+    let mut stderr = std::io::BufReader::new(child.stderr.take().expect("piped stderr"));
+    let mut seen = String::new();
+    loop {
+        let mut line = String::new();
+        if stderr.read_line(&mut line).unwrap_or(0) == 0 {
+            panic!("subscriber ended before it was ready:\n{seen}");
+        }
+        if line.trim() == "ready" {
+            break;
+        }
+        seen.push_str(&line);
+    }
+    std::thread::spawn(move || {
+        let mut rest = String::new();
+        let _ = stderr.read_to_string(&mut rest);
+        seen + &rest
+    })
+}
+
+fn python_with_cyclone() -> Option<String> {
+    python_common::python_with("cyclonedds", "cyclonedds")
+}
+
+trait WaitOrKill {
+    fn wait_with_output_or_kill(&mut self) -> String;
+}
+
+impl WaitOrKill for std::process::Child {
+    /// Its stdout once it ends by itself (within 20 s), else killed.
+    fn wait_with_output_or_kill(&mut self) -> String {
+        use std::io::Read;
+        for _ in 0..200 {
+            if let Ok(Some(_)) = self.try_wait() {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        let _ = self.kill();
+        let _ = self.wait();
+        let mut s = String::new();
+        if let Some(mut o) = self.stdout.take() {
+            let _ = o.read_to_string(&mut s);
+        }
+        s
+    }
+}
+
+/// A subscriber SIGKILLed mid-stream, with a reliable (latched) reader
+/// among its readers: the writers have unacknowledged samples for a
+/// reader that will never answer. Publishing goes on: every message
+/// offered is written, none waits in its slot long enough to be replaced,
+/// no write fails.
+#[test]
+fn a_killed_subscriber_costs_the_publisher_nothing() {
+    let Some(py) = python_with_cyclone() else {
+        return;
+    };
+    let domain = test_domain() + 3;
+    let topics = vec![
+        ros2_dds::TopicSpec {
+            name: "/hydraview/points".into(),
+            type_name: "sensor_msgs/msg/PointCloud2".into(),
+            qos: ros2_dds::TopicQos::SensorData,
+        },
+        ros2_dds::TopicSpec {
+            name: "/hydraview/cam/camera_info".into(),
+            type_name: "sensor_msgs/msg/CameraInfo".into(),
+            qos: ros2_dds::TopicQos::Latched,
+        },
+    ];
+    let publisher =
+        ros2_dds::DdsPublisher::start(&loopback_dds(domain), topics, None).expect("participant");
+    let mut sub = Command::new(&py)
+        .arg(SUBSCRIBER)
+        .args(["--domain", &domain.to_string(), "--cameras", "cam"])
+        .args(["--late-after", "1000", "--timeout", "60"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _stderr = wait_ready(&mut sub);
+    let rig = Rig::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/demo/rig.toml"
+    )))
+    .unwrap();
+    use ros2_msgs::CdrEncode;
+    let mut offered = 0u64;
+    for i in 0..100u64 {
+        if i == 40 {
+            sub.kill().unwrap();
+            sub.wait().unwrap();
+        }
+        let info = hydraview::export::camera_info(&rig.cameras[0], i).to_cdr();
+        for (topic, msg) in [(0, cloud_message(20_000, i)), (1, info)] {
+            assert!(publisher.offer(ros2_dds::TopicId(topic), msg, Some(wall_ns())));
+            offered += 1;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let stats = publisher.shutdown();
+    println!("killed subscriber: {offered} offered, {stats:?}");
+    assert_eq!(stats.written, offered);
+    assert_eq!((stats.replaced, stats.write_errors), (0, 0));
 }

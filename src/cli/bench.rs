@@ -73,6 +73,12 @@ pub struct Args {
     /// `[record] mcap`), to measure what recording costs.
     #[arg(long)]
     pub mcap: Option<PathBuf>,
+    /// Also publish on ROS 2 over DDS in this domain (the daemon's
+    /// `[ros2]`), loopback only: interface `lo`, multicast off, peer
+    /// 127.0.0.1 — to measure what DDS costs, with a subscriber of your
+    /// own (`tests/ros2_dds/count_clouds.py`).
+    #[arg(long)]
+    pub ros2_domain: Option<u16>,
     /// Internal: be the view subscriber process for this prefix and
     /// camera count (`PREFIX:N`), printing one line per view.
     #[arg(long, hide = true)]
@@ -288,6 +294,18 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         config.ros.mcap = Some(hydraview::pipeline::McapConfig::new(
             path.to_string_lossy().into_owned(),
         ));
+    }
+    if let Some(domain_id) = args.ros2_domain {
+        config.ros.ros2 = Some(hydraview::pipeline::Ros2Config {
+            dds: ros2_dds::DdsConfig {
+                domain_id,
+                interface: Some("lo".into()),
+                multicast: false,
+                peers: vec![std::net::Ipv4Addr::LOCALHOST.into()],
+                ..ros2_dds::DdsConfig::default()
+            },
+            odometry_topic: None,
+        });
     }
     // The peak memory measured is the pipeline's, not the set-up's (the
     // recording generated or looped above).

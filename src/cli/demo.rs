@@ -61,6 +61,18 @@ pub struct Args {
     /// `ws://127.0.0.1:8765` in Foxglove or Lichtblick).
     #[arg(long)]
     pub foxglove: Option<std::net::SocketAddr>,
+    /// Also publish the fused output on ROS 2 over DDS (`ros2 topic echo
+    /// /hydraview/points`, RViz), on every interface with multicast
+    /// discovery unless `--ros2-loopback`.
+    #[arg(long)]
+    pub ros2: bool,
+    /// The DDS domain of `--ros2` (`ROS_DOMAIN_ID`).
+    #[arg(long, default_value_t = 0, requires = "ros2")]
+    pub ros2_domain: u16,
+    /// Keep `--ros2` on this host: interface `lo`, multicast off, the
+    /// unicast peer 127.0.0.1 (give a subscriber the same settings).
+    #[arg(long, requires = "ros2")]
+    pub ros2_loopback: bool,
 }
 
 /// Finds the fixture: `--fixture`, else `fixtures/demo` under the working
@@ -129,6 +141,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mcap_path = out.join("hydraview.mcap");
     let config_mcap = !args.no_mcap;
     config.ros.foxglove = args.foxglove;
+    if args.ros2 {
+        let mut dds = ros2_dds::DdsConfig {
+            domain_id: args.ros2_domain,
+            ..ros2_dds::DdsConfig::default()
+        };
+        if args.ros2_loopback {
+            dds.interface = Some("lo".into());
+            dds.multicast = false;
+            dds.peers = vec![std::net::Ipv4Addr::LOCALHOST.into()];
+        }
+        config.ros.ros2 = Some(hydraview::pipeline::Ros2Config {
+            dds,
+            odometry_topic: None,
+        });
+    }
     if config_mcap {
         // A previous demo's file is replaced, not kept beside (the
         // recorder never overwrites on its own).
@@ -198,6 +225,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             summary.counters.mcap_messages,
             mcap_path.display(),
             summary.counters.mcap_dropped
+        );
+    }
+    if args.ros2 {
+        eprintln!(
+            "demo: {} messages published on ROS 2 (DDS domain {}), {} dropped",
+            summary.counters.ros2_messages, args.ros2_domain, summary.counters.ros2_dropped
         );
     }
     if frames.is_empty() {

@@ -396,6 +396,14 @@ fn log_final(s: &Summary) {
             c.mcap_dropped
         );
     }
+    if c.ros2_messages + c.ros2_dropped > 0 {
+        tracing::info!(
+            target: "hydraview::summary",
+            "ROS 2 output: {} messages published, {} dropped (replaced by newer ones)",
+            c.ros2_messages,
+            c.ros2_dropped
+        );
+    }
     for (stage, lat) in &s.stages {
         tracing::info!(target: "hydraview::summary", "stage {}: {lat}", stage.name());
     }

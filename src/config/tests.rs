@@ -425,3 +425,47 @@ fn error_messages_name_the_file() {
         "{msg}"
     );
 }
+
+#[test]
+fn ros2_section_maps_onto_the_dds_output() {
+    let base = "rig = \"rig.toml\"\n";
+    let c = parse(&format!(
+        "{base}[ros2]\nenabled = true\ndomain_id = 42\ninterface = \"lo\"\nmulticast = false\n\
+         peers = [\"127.0.0.1\"]\nodometry_topic = \"/odom\"\nnamespace = \"/car7\"\n"
+    ))
+    .unwrap();
+    let r = c.ros.ros2.expect("enabled");
+    assert_eq!(r.dds.domain_id, 42);
+    assert_eq!(r.dds.interface.as_deref(), Some("lo"));
+    assert!(!r.dds.multicast);
+    assert_eq!(r.dds.peers, vec![std::net::IpAddr::from([127, 0, 0, 1])]);
+    assert_eq!(r.odometry_topic.as_deref(), Some("/odom"));
+    assert_eq!(c.ros.namespace, "/car7");
+    // Off unless enabled; defaults otherwise.
+    let off = parse(&format!("{base}[ros2]\ndomain_id = 3\n")).unwrap();
+    assert!(off.ros.ros2.is_none());
+    let on = parse(&format!("{base}[ros2]\nenabled = true\n")).unwrap();
+    let d = on.ros.ros2.unwrap().dds;
+    assert_eq!((d.domain_id, d.multicast, d.interface), (0, true, None));
+
+    assert_field(
+        &format!("{base}[ros2]\nenabled = true\ndomain_id = 300\n"),
+        "ros2.domain_id",
+        "out of range",
+    );
+    assert_field(
+        &format!("{base}[ros2]\nenabled = true\npeers = [\"car-2\"]\n"),
+        "ros2.peers",
+        "not an IP address",
+    );
+    assert_field(
+        &format!("{base}[ros2]\nenabled = true\nodometry_topic = \"odom\"\n"),
+        "ros2.odometry_topic",
+        "absolute",
+    );
+    assert_field(
+        &format!("{base}[record]\nnamespace = \"/a\"\n[ros2]\nnamespace = \"/b\"\n"),
+        "ros2.namespace",
+        "differs from record.namespace",
+    );
+}

@@ -184,3 +184,24 @@ def loopback_uri(domain_id):
         '<Internal><SocketReceiveBufferSize min="1MB" max="4MB"/></Internal>'
         '</Domain></CycloneDDS>'
     )
+
+
+def fast_byte_sequences(*types):
+    """Decode the `data: sequence[uint8]` members of `types` as `bytes`.
+
+    The `cyclonedds` IDL layer decodes a sequence of uint8 into a Python
+    list of ints: 90 ms for a 680 kB cloud, longer than the 100 ms between
+    clouds on a loaded machine, so a subscriber would fall behind and its
+    arrival times would measure Python. The wire format of `bytes` is the
+    same (u32 length, then the octets), so after the type is built its
+    member's decoder is swapped for the `bytes` one. (Declaring `bytes`
+    directly fails: the package cannot build an XTypes type object for it.)"""
+    from cyclonedds.idl._machinery import BytesMachine
+
+    for ty in types:
+        idl = ty.__idl__
+        idl.populate()
+        for machine in (idl.v1_machine, idl.v2_machine):
+            members = getattr(machine, "members_machines", None)
+            if members is not None and "data" in members:
+                members["data"] = BytesMachine()

@@ -35,6 +35,8 @@ args = p.parse_args()
 
 import ros2_types as rt  # noqa: E402
 
+rt.fast_byte_sequences(rt.PointCloud2, rt.CompressedImage)
+
 os.environ["CYCLONEDDS_URI"] = rt.loopback_uri(args.domain)
 
 from cyclonedds.core import Listener, Policy, Qos  # noqa: E402
@@ -152,6 +154,7 @@ def on_tf(s, now):
         ]
 
 
+print("ready", file=sys.stderr, flush=True)
 start = time.monotonic()
 tf_reader = None
 while time.monotonic() - start < args.timeout:

@@ -89,6 +89,7 @@ pub struct DdsPublisher {
     shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
     odometry: Option<OdometryFeed>,
+    participant_id: u16,
 }
 
 /// The DDS entities, created and kept on the publishing thread.
@@ -99,6 +100,7 @@ struct Endpoints {
     _node: Node,
     writers: Vec<DataWriter<RawCdr, RawCdrAdapter>>,
     odometry: Option<OdometrySubscription>,
+    participant_id: u16,
 }
 
 /// `"pkg/msg/Type"` as ros2-client's type name.
@@ -129,6 +131,7 @@ impl Endpoints {
         odometry: Option<&str>,
     ) -> Result<Endpoints, DdsError> {
         let participant = config.participant()?;
+        let participant_id = participant.participant_id();
         let context = Context::from_domain_participant(participant)
             .map_err(|e| DdsError::dds("ROS 2 context", e))?;
         let node_name = NodeName::new("/", &config.node_name).map_err(|e| DdsError::Name {
@@ -188,6 +191,7 @@ impl Endpoints {
             _node: node,
             writers,
             odometry,
+            participant_id,
         })
     }
 }
@@ -230,7 +234,7 @@ impl DdsPublisher {
                 let endpoints = match Endpoints::create(&config, &topics, odometry.as_deref()) {
                     Ok(e) => {
                         let feed = e.odometry.as_ref().map(OdometrySubscription::feed);
-                        let _ = ready_tx.send(Ok(feed));
+                        let _ = ready_tx.send(Ok((feed, e.participant_id)));
                         e
                     }
                     Err(e) => {
@@ -242,10 +246,11 @@ impl DdsPublisher {
             })
             .map_err(|e| DdsError::Thread("ros2-dds", e))?;
         match ready_rx.recv() {
-            Ok(Ok(odometry)) => Ok(DdsPublisher {
+            Ok(Ok((odometry, participant_id))) => Ok(DdsPublisher {
                 shared,
                 thread: Some(thread),
                 odometry,
+                participant_id,
             }),
             Ok(Err(e)) => {
                 let _ = thread.join();
@@ -286,6 +291,13 @@ impl DdsPublisher {
             }
             Put::Unknown => false,
         }
+    }
+
+    /// The participant id RustDDS chose (the first whose unicast ports
+    /// were free): its ports are [`crate::rtps_ports`]`(domain)`'s unicast
+    /// ones plus twice this.
+    pub fn participant_id(&self) -> u16 {
+        self.participant_id
     }
 
     /// The odometry samples, if [`Self::start`] was given a topic.
