@@ -313,11 +313,28 @@ impl LidarThread {
         };
         let mut idle_since: Option<u64> = None;
         let mut product_watch = super::accounting::ProductWatch::default();
+        // A socket that keeps failing is retried every 10 ms: its log says
+        // so once, then once a minute, and once when it works again.
+        let mut health_log = sensor_log::SensorLog::default();
         while !self.stop.load(Ordering::Relaxed) {
             let batch = match self.receiver.recv_batch() {
-                Ok(b) => b,
+                Ok(b) => {
+                    if health_log.condition() == Some(sensor_log::Condition::Degraded) {
+                        let now = Duration::from_nanos(monotonic_ns());
+                        if let Some(line) = health_log.observe(sensor_log::Condition::Up, "", now) {
+                            tracing::info!("LiDAR receive: {line}");
+                        }
+                    }
+                    b
+                }
                 Err(e) => {
-                    tracing::warn!("LiDAR receive: {e}");
+                    let now = Duration::from_nanos(monotonic_ns());
+                    let reason = e.to_string();
+                    if let Some(line) =
+                        health_log.observe(sensor_log::Condition::Degraded, &reason, now)
+                    {
+                        tracing::warn!("LiDAR receive: {line}");
+                    }
                     std::thread::sleep(Duration::from_millis(10));
                     continue;
                 }

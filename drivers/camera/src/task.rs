@@ -21,6 +21,7 @@ use crate::clock::monotonic_now_ns;
 use crate::device::{Device, Opener};
 use crate::error::{OpenError, Recovery};
 use crate::ring::FrameRing;
+use sensor_log::{Condition, SensorLog};
 
 /// Why a camera task ended with an error.
 #[derive(Debug, thiserror::Error)]
@@ -51,6 +52,11 @@ pub struct CameraTask<O: Opener> {
     ring: Arc<FrameRing>,
     health: Arc<CameraHealth>,
     events: Option<mpsc::Sender<CameraEvent>>,
+    /// Which of its events reach the log: changes once, reminders per minute.
+    log: SensorLog,
+    /// The log's epoch. tokio's clock: the same monotonic time in a run, and
+    /// the virtual one in a test with paused time.
+    started: tokio::time::Instant,
 }
 
 enum StreamEnd {
@@ -72,6 +78,8 @@ impl<O: Opener> CameraTask<O> {
             ring,
             health: Arc::new(CameraHealth::default()),
             events: None,
+            log: SensorLog::default(),
+            started: tokio::time::Instant::now(),
         }
     }
 
@@ -90,10 +98,26 @@ impl<O: Opener> CameraTask<O> {
         self.core.settings().name.clone()
     }
 
-    fn emit(&self, ev: CameraEvent) {
+    fn emit(&mut self, ev: CameraEvent) {
+        let now = self.started.elapsed();
+        let line = match &ev {
+            CameraEvent::Opened { .. } => self.log.observe(Condition::Up, "", now),
+            CameraEvent::Lost { reason, .. } => self.log.observe(Condition::Gone, reason, now),
+            _ => None,
+        };
+        if let Some(line) = line {
+            if line.is_warning() {
+                tracing::warn!(camera = %self.core.settings().name, "{line}");
+            } else {
+                tracing::info!(camera = %self.core.settings().name, "{line}");
+            }
+        }
         match &ev {
-            CameraEvent::Lost { camera, reason } | CameraEvent::Failed { camera, reason } => {
+            CameraEvent::Failed { camera, reason } => {
                 tracing::warn!(camera = %camera, "{reason}")
+            }
+            CameraEvent::Lost { camera, reason } => {
+                tracing::debug!(camera = %camera, "{reason}")
             }
             CameraEvent::BadFrame { camera, reason } => {
                 tracing::debug!(camera = %camera, "bad frame: {reason}")
