@@ -31,6 +31,12 @@ pub struct Args {
     /// Only load and check the configuration, print what would run, exit.
     #[arg(long)]
     pub check: bool,
+    /// Only load the configuration and print, as `key=value` lines for
+    /// systemd/install.sh, what the host must allow: `sensor=` (the LiDAR's
+    /// address, empty when any is accepted) and `recv_buffer_bytes=` (empty
+    /// when the LiDAR input is not a UDP socket).
+    #[arg(long, conflicts_with = "check")]
+    pub host_settings: bool,
 }
 
 /// Longest pause between pipeline heartbeats. Each heartbeat may carry a
@@ -45,6 +51,21 @@ const TICK: Duration = Duration::from_millis(100);
 /// the recording.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = DaemonConfig::load(&args.config)?;
+    if args.host_settings {
+        let (sensor, recv) = match &config.lidar {
+            LidarInput::Udp {
+                sensor,
+                recv_buffer_bytes,
+                ..
+            } => (
+                sensor.map(|a| a.to_string()).unwrap_or_default(),
+                recv_buffer_bytes.to_string(),
+            ),
+            _ => (String::new(), String::new()),
+        };
+        println!("sensor={sensor}\nrecv_buffer_bytes={recv}");
+        return Ok(());
+    }
     if args.check {
         // iceoryx2's file is checked too: a typo there would otherwise
         // only show when the daemon starts.

@@ -240,10 +240,12 @@ pub(super) fn spawn<F: FnOnce() + Send + 'static>(
 
 /// Binds the LiDAR receiver asking for a `recv_buffer` bytes socket
 /// buffer; with `sensor`, packets from any other address are dropped (and
-/// counted) before they are parsed. A kernel that grants less than asked
-/// (`net.core.rmem_max`, no `CAP_NET_ADMIN`) is logged, as a warning for
-/// a live sensor (`live`): that buffer is what rides out a stalled reader.
-/// A replay over loopback is paced by this process, so only at debug.
+/// counted) before they are parsed. For a live sensor (`live`) the buffer
+/// granted is logged against the one asked for, as a warning when the
+/// kernel granted less (`net.core.rmem_max`; the unit has no
+/// `CAP_NET_ADMIN` for `SO_RCVBUFFORCE`, docs/systemd.md says why): that
+/// buffer is what rides out a stalled reader. A replay over loopback is
+/// paced by this process, so only at debug.
 pub(super) fn bind_receiver(
     bind: SocketAddr,
     sensor: Option<IpAddr>,
@@ -263,11 +265,17 @@ pub(super) fn bind_receiver(
     // Linux reports twice what was granted (half pays its bookkeeping), so
     // half of it is what the request is compared with.
     let granted = receiver.recv_buffer() / 2;
+    if live && granted >= recv_buffer {
+        tracing::info!(
+            "LiDAR socket {bind}: receive buffer {granted} bytes, asked for {recv_buffer}"
+        );
+    }
     if granted < recv_buffer {
         if live {
             tracing::warn!(
-                "LiDAR socket {bind}: asked for a {recv_buffer}-byte receive buffer, the kernel \
-                 granted {granted}; raise net.core.rmem_max (or give the daemon CAP_NET_ADMIN)"
+                "LiDAR socket {bind}: receive buffer {granted} bytes, asked for {recv_buffer}; \
+                 raise net.core.rmem_max to at least {recv_buffer} (systemd/install.sh installs \
+                 /etc/sysctl.d/60-hydraview.conf)"
             );
         } else {
             tracing::debug!("LiDAR replay socket: receive buffer {granted} of {recv_buffer} bytes");
