@@ -12,6 +12,7 @@ pub mod fusion;
 pub mod notify;
 pub mod overlay;
 pub mod pipeline;
+pub mod plot;
 pub mod projection;
 pub mod rig;
 pub mod roi;

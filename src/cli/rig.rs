@@ -26,6 +26,13 @@ enum RigCommand {
         /// Depth Z_C at which the image border is back-projected, metres.
         #[arg(long, default_value_t = DEFAULT_DEPTH_M)]
         depth: f64,
+        /// Also draw the rig from above into this PNG: the LiDAR, each
+        /// camera's ROI wedge, optical axis and name, and the overlaps.
+        #[arg(long)]
+        png: Option<PathBuf>,
+        /// Width and height of the PNG, pixels.
+        #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(200..=8000))]
+        size: u32,
     },
     /// Print one camera's intrinsics as ROS camera_info or OpenCV YAML.
     ExportIntrinsics {
@@ -54,13 +61,24 @@ enum RigCommand {
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
-        RigCommand::Show { rig, depth } => {
+        RigCommand::Show {
+            rig,
+            depth,
+            png,
+            size,
+        } => {
             anyhow::ensure!(
                 depth.is_finite() && depth > 0.0,
                 "--depth must be positive, got {depth}"
             );
             let r = Rig::load(&rig)?;
             print!("{}", show_table(&r, depth));
+            if let Some(path) = png {
+                let bytes = hydraview::plot::rig_top::TopView { size }.render_png(&r, depth)?;
+                std::fs::write(&path, bytes)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+                println!("drawn from above: {}", path.display());
+            }
             Ok(())
         }
         RigCommand::ExportIntrinsics {

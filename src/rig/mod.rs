@@ -158,6 +158,23 @@ pub enum RigError {
         /// The second camera with it.
         second: String,
     },
+    /// Two cameras listed one after the other are not in clockwise order of
+    /// their optical axes (seen from above), which the fused layout needs.
+    #[error(
+        "cameras must be listed clockwise seen from above (the fused layout's order): \
+         `{first}` (optical axis at azimuth {first_deg:.1}°) is followed by `{second}` \
+         ({second_deg:.1}°), which is counter-clockwise of it; swap them or fix their rotations"
+    )]
+    NotClockwise {
+        /// The first camera of the pair out of order.
+        first: String,
+        /// Its optical axis' LiDAR-frame azimuth, degrees (counter-clockwise).
+        first_deg: f64,
+        /// The camera listed after it.
+        second: String,
+        /// Its optical axis' azimuth, degrees.
+        second_deg: f64,
+    },
     /// The rig has no `[[camera]]` entry.
     #[error("the rig has no [[camera]] entry")]
     NoCameras,

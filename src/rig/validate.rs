@@ -8,6 +8,32 @@ use super::{extrinsic, Camera, Rig, RigError};
 /// `rpy_deg` instead, or all digits from the calibration tool.
 pub const ROTATION_TOLERANCE: f64 = 1e-6;
 
+/// Frame rates a camera may be given, frames per second. Below 1 fps a
+/// camera has no frame for most LiDAR revolutions (10 per second) and the
+/// sync threshold (half a frame interval) spans several scans; above 480
+/// no UVC camera delivers (the fastest VGA modes are about 420 fps), so it
+/// is a typo such as 3000 for 30.00.
+pub const FPS_RANGE: std::ops::RangeInclusive<f64> = 1.0..=480.0;
+
+/// Latencies a camera may be given (driver timestamp minus the true start
+/// of exposure), milliseconds. A driver stamps after the exposure began, so
+/// only a measurement's noise makes it negative, by a few ms at most; more
+/// is a sign error. Half a second is five LiDAR revolutions: a camera that
+/// late cannot serve a real-time fusion, and the value is more likely
+/// microseconds or a frame count typed as milliseconds.
+pub const LATENCY_MS_RANGE: std::ops::RangeInclusive<f64> = -10.0..=500.0;
+
+/// Exposures a camera may be given, milliseconds, besides the upper limit
+/// of one frame interval at its `fps` (a sensor cannot expose longer than
+/// the time between two frames). 0: a global-shutter flash, or unknown.
+pub const EXPOSURE_MS_MIN: f64 = 0.0;
+
+/// Largest clockwise step, degrees, between the optical axes of two
+/// cameras listed one after the other tolerated as "the same direction"
+/// (a stereo pair): steps are measured in `[0, 360)`, so two parallel axes
+/// a rounding error apart would otherwise count as a whole turn.
+pub const SAME_AXIS_DEG: f64 = 1e-6;
+
 /// Checks the whole rig: the `[lidar]` section, every camera, and that no
 /// two cameras share a name or a device.
 pub fn validate(rig: &Rig) -> Result<(), RigError> {
@@ -18,6 +44,7 @@ pub fn validate(rig: &Rig) -> Result<(), RigError> {
     for (i, cam) in rig.cameras.iter().enumerate() {
         validate_camera(i, cam)?;
     }
+    check_clockwise(&rig.cameras)?;
     for (i, a) in rig.cameras.iter().enumerate() {
         for b in &rig.cameras[i + 1..] {
             if a.name == b.name {
@@ -29,6 +56,51 @@ pub fn validate(rig: &Rig) -> Result<(), RigError> {
         }
     }
     Ok(())
+}
+
+/// Azimuth of a camera's optical axis (its +z) in the LiDAR frame,
+/// `atan2(y, x)` in degrees, counter-clockwise seen from above: the axis
+/// is `Rᵀ·(0, 0, 1)`, the third row of R.
+pub fn optical_axis_azimuth_deg(cam: &Camera) -> f64 {
+    let r = &cam.rotation;
+    r[2][1].atan2(r[2][0]).to_degrees()
+}
+
+/// The fused layout stores the views in rig order, which must be
+/// clockwise seen from above (DESIGN.md, "Rig file"; docs/wire-format.md):
+/// the clockwise steps between consecutive optical axes, the last back to
+/// the first, go around exactly once. When they go around more often, the
+/// pair with the largest step is the one out of order (a swapped pair
+/// steps back, nearly a whole turn).
+pub fn check_clockwise(cameras: &[Camera]) -> Result<(), RigError> {
+    let n = cameras.len();
+    if n < 3 {
+        // Two directions are in clockwise order either way round.
+        return Ok(());
+    }
+    let az: Vec<f64> = cameras.iter().map(optical_axis_azimuth_deg).collect();
+    let step = |i: usize| {
+        let s = (az[i] - az[(i + 1) % n]).rem_euclid(360.0);
+        if s > 360.0 - SAME_AXIS_DEG {
+            0.0
+        } else {
+            s
+        }
+    };
+    let total: f64 = (0..n).map(step).sum();
+    if total <= 360.0 + 1e-6 {
+        return Ok(());
+    }
+    let worst = (0..n)
+        .max_by(|&a, &b| step(a).total_cmp(&step(b)))
+        .unwrap_or(0);
+    let (a, b) = (&cameras[worst], &cameras[(worst + 1) % n]);
+    Err(RigError::NotClockwise {
+        first: a.name.clone(),
+        first_deg: az[worst],
+        second: b.name.clone(),
+        second_deg: az[(worst + 1) % n],
+    })
 }
 
 fn duplicate(field: &'static str, value: &str, a: &Camera, b: &Camera) -> RigError {
@@ -89,7 +161,18 @@ pub fn validate_camera(index: usize, cam: &Camera) -> Result<(), RigError> {
     if cam.height == 0 {
         return bad("height", "must be at least 1 pixel, got 0".into());
     }
-    let positive = [("fps", cam.fps), ("fx", cam.fx), ("fy", cam.fy)];
+    if !(cam.fps.is_finite() && FPS_RANGE.contains(&cam.fps)) {
+        return bad(
+            "fps",
+            format!(
+                "must be in [{}, {}] frames per second, got {}",
+                FPS_RANGE.start(),
+                FPS_RANGE.end(),
+                cam.fps
+            ),
+        );
+    }
+    let positive = [("fx", cam.fx), ("fy", cam.fy)];
     for (field, v) in positive {
         if !(v.is_finite() && v > 0.0) {
             return bad(field, format!("must be a positive number, got {v}"));
@@ -139,16 +222,29 @@ pub fn validate_camera(index: usize, cam: &Camera) -> Result<(), RigError> {
     if cam.translation.iter().any(|v| !v.is_finite()) {
         return bad("translation", "has a non-finite entry".into());
     }
-    if !cam.latency_ms.is_finite() {
+    if !(cam.latency_ms.is_finite() && LATENCY_MS_RANGE.contains(&cam.latency_ms)) {
         return bad(
             "latency_ms",
-            format!("must be finite, got {}", cam.latency_ms),
+            format!(
+                "must be in [{}, {}] ms, got {}",
+                LATENCY_MS_RANGE.start(),
+                LATENCY_MS_RANGE.end(),
+                cam.latency_ms
+            ),
         );
     }
-    if !(cam.exposure_ms.is_finite() && cam.exposure_ms >= 0.0) {
+    let frame_ms = 1000.0 / cam.fps;
+    if !(cam.exposure_ms.is_finite()
+        && cam.exposure_ms >= EXPOSURE_MS_MIN
+        && cam.exposure_ms <= frame_ms)
+    {
         return bad(
             "exposure_ms",
-            format!("must be ≥ 0, got {}", cam.exposure_ms),
+            format!(
+                "must be in [{EXPOSURE_MS_MIN}, {frame_ms:.3}] ms (at most one frame interval \
+                 at {} fps), got {}",
+                cam.fps, cam.exposure_ms
+            ),
         );
     }
     Ok(())
