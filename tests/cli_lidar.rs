@@ -119,6 +119,84 @@ fn decode_writes_ply_and_pcd_by_extension() {
 }
 
 #[test]
+fn decode_writes_to_stdout_and_takes_format_for_a_path_without_extension() {
+    // `--out -`: the PLY on stdout, byte for byte what the file gets.
+    let file = tmp("hdl-stdout.ply");
+    let to_file = Command::new(BIN)
+        .arg("decode")
+        .arg(capture("hdl32e_strongest.pcap"))
+        .arg("--out")
+        .arg(&file)
+        .status()
+        .expect("run hydraview");
+    assert!(to_file.success());
+    let piped = Command::new(BIN)
+        .arg("decode")
+        .arg(capture("hdl32e_strongest.pcap"))
+        .args(["--out", "-", "--format", "ply"])
+        .output()
+        .expect("run hydraview");
+    assert!(
+        piped.status.success(),
+        "{}",
+        String::from_utf8_lossy(&piped.stderr)
+    );
+    assert!(piped.stdout.starts_with(b"ply\n"));
+    assert_eq!(piped.stdout, std::fs::read(&file).unwrap());
+
+    // No extension: --format says what to write.
+    let null = Command::new(BIN)
+        .arg("decode")
+        .arg(capture("vlp16_strongest.pcap"))
+        .args(["--out", "/dev/null", "--format", "csv"])
+        .output()
+        .expect("run hydraview");
+    assert!(
+        null.status.success(),
+        "{}",
+        String::from_utf8_lossy(&null.stderr)
+    );
+    let plain = tmp("vlp16-points");
+    let st = Command::new(BIN)
+        .arg("decode")
+        .arg(capture("vlp16_strongest.pcap"))
+        .arg("--out")
+        .arg(&plain)
+        .args(["--format", "csv"])
+        .status()
+        .expect("run hydraview");
+    assert!(st.success());
+    let text = std::fs::read_to_string(&plain).unwrap();
+    assert!(
+        text.starts_with("scan,packet,x,y,z,"),
+        "{}",
+        &text[..80.min(text.len())]
+    );
+
+    // Without --format, a path without extension is refused, saying how.
+    let refused = Command::new(BIN)
+        .arg("decode")
+        .arg(capture("vlp16_strongest.pcap"))
+        .args(["--out", "/dev/null"])
+        .output()
+        .expect("run hydraview");
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("/dev/null") && err.contains("--format"),
+        "{err}"
+    );
+    // And an extension the flag contradicts.
+    let clash = Command::new(BIN)
+        .arg("decode")
+        .arg(capture("vlp16_strongest.pcap"))
+        .args(["--out", "/tmp/x.ply", "--format", "pcd"])
+        .output()
+        .expect("run hydraview");
+    assert!(!clash.status.success());
+}
+
+#[test]
 fn decode_stats_reports_counts() {
     let out = Command::new(BIN)
         .arg("decode")

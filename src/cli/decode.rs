@@ -17,10 +17,14 @@ use super::lidar_args::LidarArgs;
 pub struct Args {
     /// The capture to decode (pcap or pcapng).
     pub capture: PathBuf,
-    /// Output file: `.csv`, `.ply` or `.pcd` by extension; CSV on stdout
-    /// when absent or `-`.
+    /// Output file: `.csv`, `.ply` or `.pcd` by extension, or any path
+    /// (`/dev/null`, a fifo) with `--format`; stdout when absent or `-`.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Output format, for a path without a known extension and for stdout
+    /// (default there: CSV). Given with an extension, the two must agree.
+    #[arg(long, value_enum)]
+    pub format: Option<OutputFormat>,
     /// Print packet, point, scan and loss counts and the decode rate.
     #[arg(long)]
     pub stats: bool,
@@ -39,7 +43,7 @@ const HOUR_NS: u64 = 3_600_000_000_000;
 
 /// Runs the command.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let format = OutputFormat::of(args.out.as_deref())?;
+    let format = OutputFormat::resolve(args.out.as_deref(), args.format)?;
     let config = args.lidar.decoder_config()?;
     let (datagrams, pcap_stats) = read_udp_file_with_stats(&args.capture)?;
     let payloads: Vec<&[u8]> = datagrams
@@ -86,11 +90,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .and_then(|()| w.flush())
                 .with_context(|| format!("writing {}", path.display()))?;
         }
-        _ => {
+        (_, f) => {
             let stdout = std::io::stdout();
             let mut w = BufWriter::new(stdout.lock());
-            OutputFormat::Csv
-                .write(&mut w, &rows)
+            f.write(&mut w, &rows)
                 .and_then(|()| w.flush())
                 .context("writing to stdout")?;
         }
@@ -164,32 +167,55 @@ fn assign_scans(spans: &[(u32, usize, PacketInfo)], points: &[Point], cut_deg: f
     rows
 }
 
-#[derive(Clone, Copy)]
-enum OutputFormat {
+/// What `decode` writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutputFormat {
+    /// One row per point, the documented columns.
     Csv,
+    /// PLY point cloud.
     Ply,
+    /// PCD point cloud (PCL).
     Pcd,
 }
 
 impl OutputFormat {
-    fn of(out: Option<&Path>) -> anyhow::Result<OutputFormat> {
-        let Some(path) = out else {
-            return Ok(OutputFormat::Csv);
-        };
-        if path.as_os_str() == "-" {
-            return Ok(OutputFormat::Csv);
+    fn name(self) -> &'static str {
+        match self {
+            OutputFormat::Csv => "csv",
+            OutputFormat::Ply => "ply",
+            OutputFormat::Pcd => "pcd",
         }
-        match path
-            .extension()
+    }
+
+    /// The format for `--out` and `--format`: `--format` when given (it
+    /// must agree with a known extension), else the extension, else CSV on
+    /// stdout (`-` or no `--out`).
+    fn resolve(out: Option<&Path>, format: Option<OutputFormat>) -> anyhow::Result<OutputFormat> {
+        let path = out.filter(|p| p.as_os_str() != "-");
+        let by_extension = path
+            .and_then(|p| p.extension())
             .and_then(|e| e.to_str())
             .map(str::to_ascii_lowercase)
-        {
-            Some(e) if e == "csv" => Ok(OutputFormat::Csv),
-            Some(e) if e == "ply" => Ok(OutputFormat::Ply),
-            Some(e) if e == "pcd" => Ok(OutputFormat::Pcd),
-            _ => anyhow::bail!(
-                "--out {}: extension must be .csv, .ply or .pcd",
-                path.display()
+            .and_then(|e| match e.as_str() {
+                "csv" => Some(OutputFormat::Csv),
+                "ply" => Some(OutputFormat::Ply),
+                "pcd" => Some(OutputFormat::Pcd),
+                _ => None,
+            });
+        match (path, by_extension, format) {
+            (None, _, f) => Ok(f.unwrap_or(OutputFormat::Csv)),
+            (Some(p), Some(e), Some(f)) if e != f => anyhow::bail!(
+                "--out {} has the extension of {} but --format is {}; drop one",
+                p.display(),
+                e.name(),
+                f.name()
+            ),
+            (Some(_), Some(e), _) => Ok(e),
+            (Some(_), None, Some(f)) => Ok(f),
+            (Some(p), None, None) => anyhow::bail!(
+                "--out {}: extension must be .csv, .ply or .pcd, or say the format with \
+                 --format csv|ply|pcd",
+                p.display()
             ),
         }
     }
@@ -280,4 +306,29 @@ fn write_binary_point(w: &mut impl Write, r: &Row) -> std::io::Result<()> {
     buf[19..27].copy_from_slice(&t_us.to_le_bytes());
     buf[27..31].copy_from_slice(&r.scan.to_le_bytes());
     w.write_all(&buf)
+}
+
+#[cfg(test)]
+mod format_tests {
+    use super::OutputFormat::{self, *};
+    use std::path::Path;
+
+    fn of(out: Option<&str>, f: Option<OutputFormat>) -> Result<OutputFormat, String> {
+        OutputFormat::resolve(out.map(Path::new), f).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn extension_format_flag_and_stdout() {
+        assert_eq!(of(None, None), Ok(Csv));
+        assert_eq!(of(Some("-"), None), Ok(Csv));
+        assert_eq!(of(Some("-"), Some(Ply)), Ok(Ply));
+        assert_eq!(of(Some("a/b.PCD"), None), Ok(Pcd));
+        assert_eq!(of(Some("a/b.ply"), Some(Ply)), Ok(Ply));
+        assert_eq!(of(Some("/dev/null"), Some(Csv)), Ok(Csv));
+        assert_eq!(of(Some("points.txt"), Some(Pcd)), Ok(Pcd));
+        let e = of(Some("/dev/null"), None).unwrap_err();
+        assert!(e.contains("/dev/null") && e.contains("--format"), "{e}");
+        let e = of(Some("x.ply"), Some(Csv)).unwrap_err();
+        assert!(e.contains("ply") && e.contains("csv"), "{e}");
+    }
 }

@@ -33,7 +33,7 @@ use hydraview::pipeline::{
 use hydraview::rig::Rig;
 use hydraview::sync::SyncStatus;
 
-use super::demo_plot::{write_gap_plot, Series};
+use hydraview::plot::sync_gaps::{render_png, Series};
 
 /// Arguments of `hydraview demo`.
 #[derive(clap::Args, Debug)]
@@ -390,6 +390,7 @@ fn write_plot(path: &Path, rig: &Rig, frames: &[PublishedFrame]) -> anyhow::Resu
                 / ds.len().max(1) as f64
                 / 1e6;
             Series {
+                name: rig.cameras[c].name.clone(),
                 points: ds
                     .iter()
                     .filter(|(_, d)| d.frame.is_some())
@@ -399,7 +400,8 @@ fn write_plot(path: &Path, rig: &Rig, frames: &[PublishedFrame]) -> anyhow::Resu
             }
         })
         .collect();
-    write_gap_plot(path, &series)
+    let png = render_png(&series)?;
+    std::fs::write(path, png).with_context(|| format!("writing {}", path.display()))
 }
 
 /// `latency_ms=` of each viewer line.

@@ -11,7 +11,6 @@ pub mod calib_intrinsics;
 pub mod cameras;
 pub mod decode;
 pub mod demo;
-pub mod demo_plot;
 pub mod grab;
 pub mod lidar_args;
 pub mod listen;
