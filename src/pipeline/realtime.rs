@@ -94,6 +94,9 @@ impl CoreTask {
         };
         let mut frames_open = true;
         let mut idle_since: Option<u64> = None;
+        // A socket that keeps failing is retried every 10 ms: its log says
+        // so once, then once a minute, and once when it works again.
+        let mut health_log = sensor_log::SensorLog::default();
         while !stop.load(Ordering::Relaxed) {
             let now = monotonic_ns();
             let wait = core
@@ -105,6 +108,14 @@ impl CoreTask {
                 batch = socket.recv_batch() => match batch {
                     Ok(batch) => {
                         packets = true;
+                        if health_log.condition() == Some(sensor_log::Condition::Degraded) {
+                            let now = Duration::from_nanos(monotonic_ns());
+                            if let Some(line) =
+                                health_log.observe(sensor_log::Condition::Up, "", now)
+                            {
+                                tracing::info!("LiDAR receive: {line}");
+                            }
+                        }
                         for r in batch.iter() {
                             last_packet_ns.store(r.arrival_ns, Ordering::Relaxed);
                             if let Some(rec) = &record {
@@ -126,7 +137,13 @@ impl CoreTask {
                         }
                     }
                     Err(e) => {
-                        tracing::warn!("LiDAR receive: {e}");
+                        let now = Duration::from_nanos(monotonic_ns());
+                        let reason = e.to_string();
+                        if let Some(line) =
+                            health_log.observe(sensor_log::Condition::Degraded, &reason, now)
+                        {
+                            tracing::warn!("LiDAR receive: {line}");
+                        }
                         tokio::time::sleep(Duration::from_millis(10)).await;
                     }
                 },
