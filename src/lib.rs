@@ -13,6 +13,7 @@ pub mod notify;
 pub mod overlay;
 pub mod pipeline;
 pub mod projection;
+pub mod rectify;
 pub mod rig;
 pub mod roi;
 pub mod sim;

@@ -442,6 +442,9 @@ mod tests {
             translation: [0.0, 0.0, 0.0],
             latency_ms: 0.0,
             exposure_ms: 10.0,
+            exposure_auto: false,
+            gain: None,
+            rectify: false,
         }
     }
 

@@ -41,6 +41,9 @@ fn camera(name: &str, yaw_deg: f64) -> Camera {
         translation: [0.0, 0.0, 0.0],
         latency_ms: 0.0,
         exposure_ms: 10.0,
+        exposure_auto: false,
+        gain: None,
+        rectify: false,
     }
 }
 

@@ -84,6 +84,9 @@ fn load() -> Vec<RefCamera> {
                 translation: vec3(&c["T_lidar_to_camera"], "T"),
                 latency_ms: 0.0,
                 exposure_ms: 10.0,
+                exposure_auto: false,
+                gain: None,
+                rectify: false,
             };
             let points = c["points"]
                 .as_array()

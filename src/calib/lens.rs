@@ -93,6 +93,9 @@ impl Lens {
             translation: [0.0; 3],
             latency_ms: 0.0,
             exposure_ms: 10.0,
+            exposure_auto: false,
+            gain: None,
+            rectify: false,
         }
     }
 

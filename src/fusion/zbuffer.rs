@@ -446,6 +446,9 @@ mod tests {
             translation: [0.02, -0.08, -0.05],
             latency_ms: 0.0,
             exposure_ms: 10.0,
+            exposure_auto: false,
+            gain: None,
+            rectify: false,
         }
     }
 

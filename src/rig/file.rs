@@ -56,8 +56,25 @@ struct CameraSection {
     translation: [f64; 3],
     #[serde(default)]
     latency_ms: f64,
-    #[serde(default)]
-    exposure_ms: f64,
+    /// `"auto"` or a number of milliseconds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    exposure: Option<ExposureValue>,
+    /// The key before `exposure` (a number of milliseconds); still read so
+    /// that old rigs load, never written.
+    #[serde(default, skip_serializing)]
+    exposure_ms: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    gain: Option<f64>,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    rectify: bool,
+}
+
+/// `exposure = "auto"` or `exposure = 8.5` (milliseconds).
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(untagged)]
+enum ExposureValue {
+    Ms(f64),
+    Word(String),
 }
 
 impl RigFile {
@@ -115,6 +132,25 @@ impl CameraSection {
                 })
             }
         };
+        let (exposure_auto, exposure_ms) = match (self.exposure, self.exposure_ms) {
+            (Some(_), Some(_)) => {
+                return Err(RigError::Camera {
+                    camera: self.name,
+                    field: "exposure",
+                    reason: "give `exposure` or the older `exposure_ms`, not both".into(),
+                })
+            }
+            (Some(ExposureValue::Ms(ms)), None) | (None, Some(ms)) => (false, ms),
+            (Some(ExposureValue::Word(w)), None) if w == "auto" => (true, 0.0),
+            (Some(ExposureValue::Word(w)), None) => {
+                return Err(RigError::Camera {
+                    camera: self.name,
+                    field: "exposure",
+                    reason: format!("must be \"auto\" or a number of milliseconds, got \"{w}\""),
+                })
+            }
+            (None, None) => (false, 0.0),
+        };
         Ok(Camera {
             name: self.name,
             device: self.device,
@@ -133,7 +169,10 @@ impl CameraSection {
             rotation,
             translation: self.translation,
             latency_ms: self.latency_ms,
-            exposure_ms: self.exposure_ms,
+            exposure_ms,
+            exposure_auto,
+            gain: self.gain,
+            rectify: self.rectify,
         })
     }
 
@@ -157,7 +196,14 @@ impl CameraSection {
             rpy_deg: None,
             translation: c.translation,
             latency_ms: c.latency_ms,
-            exposure_ms: c.exposure_ms,
+            exposure: Some(if c.exposure_auto {
+                ExposureValue::Word("auto".into())
+            } else {
+                ExposureValue::Ms(c.exposure_ms)
+            }),
+            exposure_ms: None,
+            gain: c.gain,
+            rectify: c.rectify,
         }
     }
 }

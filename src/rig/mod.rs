@@ -102,8 +102,20 @@ pub struct Camera {
     pub translation: [f64; 3],
     /// Driver timestamp minus the true start of exposure, milliseconds.
     pub latency_ms: f64,
-    /// Exposure time, milliseconds.
+    /// Exposure time, milliseconds: the manual exposure the device is set
+    /// to, or with [`exposure_auto`](Self::exposure_auto) the value assumed
+    /// for a frame until the device has reported the one in use.
     pub exposure_ms: f64,
+    /// Auto exposure (`exposure = "auto"` in the rig file): the device
+    /// chooses, and the driver reads the exposure in use back per frame.
+    pub exposure_auto: bool,
+    /// Analogue gain to set (`gain`, the device's own units); `None` leaves
+    /// the device's setting.
+    pub gain: Option<f64>,
+    /// Publish the RGB layer undistorted (`rectify = true`): the image of
+    /// the pinhole camera K′ of [`crate::rectify`], with points projected
+    /// through the same K′.
+    pub rectify: bool,
 }
 
 impl Camera {

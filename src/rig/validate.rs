@@ -151,5 +151,10 @@ pub fn validate_camera(index: usize, cam: &Camera) -> Result<(), RigError> {
             format!("must be ≥ 0, got {}", cam.exposure_ms),
         );
     }
+    if let Some(g) = cam.gain {
+        if !(g.is_finite() && g >= 0.0) {
+            return bad("gain", format!("must be ≥ 0, got {g}"));
+        }
+    }
     Ok(())
 }
