@@ -72,6 +72,28 @@ class CameraEntry(ctypes.Structure):
         return "hydraview::CameraEntry"
 
 
+class WireCameraModel(ctypes.Structure):
+    """Lens model of a camera's layers: 0 unknown, 1 distorted (K + D of the
+    rig), 2 rectified (pinhole K', distortion zero)."""
+
+    _fields_ = [
+        ("model", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("fx", ctypes.c_double),
+        ("fy", ctypes.c_double),
+        ("cx", ctypes.c_double),
+        ("cy", ctypes.c_double),
+        ("distortion", ctypes.c_double * 5),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "hydraview::WireCameraModel"
+
+
+MODELS = {0: "?", 1: "D", 2: "R"}
+
+
 class FusedHeader(ctypes.Structure):
     _fields_ = [
         ("magic", ctypes.c_uint32),
@@ -85,6 +107,7 @@ class FusedHeader(ctypes.Structure):
         ("camera_count", ctypes.c_uint32),
         ("reserved", ctypes.c_uint32),
         ("cameras", CameraEntry * MAX_CAMERAS),
+        ("models", WireCameraModel * MAX_CAMERAS),
     ]
 
     @staticmethod
@@ -94,7 +117,8 @@ class FusedHeader(ctypes.Structure):
 
 assert ctypes.sizeof(WireLayer) == 32
 assert ctypes.sizeof(CameraEntry) == 328
-assert ctypes.sizeof(FusedHeader) == 2688
+assert ctypes.sizeof(WireCameraModel) == 80
+assert ctypes.sizeof(FusedHeader) == 3328
 
 
 class FrameError(Exception):
@@ -141,6 +165,11 @@ def describe(h: FusedHeader, cams: list, received_ns: int, sums: bool) -> str:
         f"seq={h.sequence} scan={h.scan_seq} latency_ms={latency:.3f} "
         f"transport_ms={transport:.3f} cams={','.join(parts)}"
     )
+    models = []
+    for i in range(h.camera_count):
+        m = h.models[i]
+        models.append(f"{MODELS.get(m.model, '?')}:{m.fx:.3f}:{m.cx:.3f}")
+    line += " models=" + ",".join(models)
     if sums:
         entries = []
         for i, layers in enumerate(cams):

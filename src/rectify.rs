@@ -29,8 +29,38 @@
 //! the image `[0, w−1] × [0, h−1]` are black, like OpenCV's constant
 //! border. A 640×480 table is 2.4 MB, built once at start.
 
+use hydraview_wire::header::{camera_model, WireCameraModel};
+
 use crate::projection::CameraModel;
 use crate::rig::Camera;
+
+/// The lens model `cam`'s published layers follow: rectified with K′
+/// ([`optimal_new_k`]) when the rig says `rectify = true`, else distorted
+/// with the rig's K and distortion. Goes into the wire headers.
+pub fn published_model(cam: &Camera) -> WireCameraModel {
+    if cam.rectify {
+        let [fx, fy, cx, cy] = optimal_new_k(cam);
+        WireCameraModel {
+            model: camera_model::RECTIFIED,
+            reserved: 0,
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion: [0.0; 5],
+        }
+    } else {
+        WireCameraModel {
+            model: camera_model::DISTORTED,
+            reserved: 0,
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+            distortion: cam.distortion,
+        }
+    }
+}
 
 /// Fractional bits of a tap's position: weights are products of two
 /// 8-bit fractions, 16 bits in all.
@@ -334,28 +364,27 @@ mod tests {
     }
 
     #[test]
-    fn a_rectified_pixel_lands_where_the_pinhole_model_puts_it() {
-        // A bright dot at the distorted projection of a ray must appear at
-        // the pinhole (K′) projection of the same ray.
+    fn a_point_projected_through_k_prime_lands_on_its_rectified_image() {
+        // Depth/RGB alignment: a bright dot drawn where the lens puts a
+        // LiDAR point must, after the remap, sit where the pinhole camera
+        // that the fusion projects with puts the same point.
         let cam = camera([-0.3, 0.1, 0.001, -0.002, -0.01], 320, 240);
         let r = Rectification::new(&cam);
-        let model = CameraModel::new(&cam);
-        let [nfx, nfy, ncx, ncy] = r.new_k();
-        for &(x, y) in &[(0.1, 0.05), (-0.25, 0.2), (0.3, -0.15)] {
-            let (xd, yd) = model.distort_normalized(x, y);
-            let (ud, vd) = (cam.fx * xd + cam.cx, cam.fy * yd + cam.cy);
+        let lens = CameraModel::new(&cam);
+        let pinhole = CameraModel::new(&r.pinhole_camera(&cam));
+        // LiDAR frame: x forward, y left, z up (camera looks along x).
+        for &p in &[[10.0, -1.0, 0.5], [8.0, 2.0, -1.5], [6.0, -2.0, -1.0]] {
+            let (ud, vd, _) = lens.project_unchecked(p).expect("in front");
             let mut src = vec![0u8; 320 * 240 * 3];
             let (iu, iv) = (ud.round() as usize, vd.round() as usize);
             for dv in 0..3 {
                 for du in 0..3 {
-                    let p = ((iv + dv - 1) * 320 + iu + du - 1) * 3;
-                    src[p..p + 3].fill(255);
+                    let q = ((iv + dv - 1) * 320 + iu + du - 1) * 3;
+                    src[q..q + 3].fill(255);
                 }
             }
             let mut dst = vec![0u8; src.len()];
             remap_rgb(&r, &src, &mut dst).unwrap();
-            // Brightness-weighted centroid of the output, shifted by the
-            // dot's rounding in the source.
             let (mut su, mut sv, mut sw) = (0.0, 0.0, 0.0);
             for (i, px) in dst.chunks_exact(3).enumerate() {
                 let wgt = f64::from(px[0]);
@@ -363,15 +392,21 @@ mod tests {
                 sv += wgt * (i / 320) as f64;
                 sw += wgt;
             }
-            assert!(sw > 0.0, "dot vanished at ({x}, {y})");
-            let want = (nfx * x + ncx, nfy * y + ncy);
-            let tol = 1.0 + (ud - ud.round()).abs().max((vd - vd.round()).abs()) * 2.0;
+            assert!(sw > 0.0, "dot vanished for {p:?}");
+            let q = pinhole.project([p[0] as f32, p[1] as f32, p[2] as f32]);
+            let q = q.expect("inside the rectified image");
+            // The dot was drawn rounded to the pixel grid in the source:
+            // up to half a pixel of the lens's scale, plus resampling.
+            let (cu, cv) = (su / sw, sv / sw);
             assert!(
-                (su / sw - want.0).abs() < tol && (sv / sw - want.1).abs() < tol,
-                "dot at ({}, {}), pinhole says {want:?}",
-                su / sw,
-                sv / sw
+                (cu - f64::from(q.u)).abs() < 0.8 && (cv - f64::from(q.v)).abs() < 0.8,
+                "dot at ({cu}, {cv}), projection says ({}, {})",
+                q.u,
+                q.v
             );
+            // And the lens model itself does not (the test would pass on
+            // an identity remap otherwise).
+            assert!((ud - f64::from(q.u)).abs() + (vd - f64::from(q.v)).abs() > 2.0);
         }
     }
 

@@ -13,6 +13,7 @@ mod transport_common;
 use std::process::Command;
 use std::time::Duration;
 
+use hydraview::transport::header::{camera_model, WireCameraModel};
 use hydraview::transport::FusedPublisher;
 use transport_common::*;
 
@@ -22,9 +23,27 @@ fn python_example_reads_header_and_layers_into_numpy() {
         return;
     };
     let prefix = prefix("python");
+    // One camera distorted, one rectified: the reader must see each
+    // camera's lens model and the K in use.
+    let models = [
+        WireCameraModel {
+            model: camera_model::DISTORTED,
+            fx: 452.25,
+            cx: 32.5,
+            distortion: [-0.3, 0.1, 0.0, 0.0, 0.0],
+            ..WireCameraModel::default()
+        },
+        WireCameraModel {
+            model: camera_model::RECTIFIED,
+            fx: 373.125,
+            cx: 15.25,
+            ..WireCameraModel::default()
+        },
+    ];
     let publisher = FusedPublisher::builder()
         .prefix(&prefix)
         .cameras(&layout())
+        .camera_models(&models)
         .create()
         .expect("publisher");
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/python_subscriber.py");
@@ -53,6 +72,10 @@ fn python_example_reads_header_and_layers_into_numpy() {
     let frames: Vec<&String> = lines.iter().filter(|l| l.starts_with("seq=")).collect();
     assert_eq!(frames.len(), 4, "python printed {lines:?}");
     for line in frames {
+        assert!(
+            line.contains(" models=D:452.250:32.500,R:373.125:15.250 "),
+            "camera models in {line:?}"
+        );
         let (seq, seen) = parse_view_line(line);
         let want = sent
             .get(&seq)

@@ -45,9 +45,17 @@ pub fn colored_points(points: &[ColoredPoint], out: &mut Vec<RosColoredPoint>) {
 
 /// A rig camera's `camera_info`: K and the five Brown-Conrady terms as
 /// `plumb_bob` (OpenCV order k1 k2 p1 p2 k3, as ROS uses), R identity and
-/// P = [K | 0] (a monocular camera whose images are not rectified).
+/// P = [K′ | 0]: K′ the pinhole matrix of the rectified image
+/// ([`crate::rectify::optimal_new_k`]) for a camera with `rectify = true`
+/// (what HydraView publishes and what `image_proc` would make of the raw
+/// images recorded), else K (images not rectified).
 pub fn camera_info(camera: &Camera, stamp_ns: u64) -> CameraInfo {
     let (fx, fy, cx, cy) = (camera.fx, camera.fy, camera.cx, camera.cy);
+    let [pfx, pfy, pcx, pcy] = if camera.rectify {
+        crate::rectify::optimal_new_k(camera)
+    } else {
+        [fx, fy, cx, cy]
+    };
     CameraInfo {
         header: Header::new(stamp_ns, camera.name.clone()),
         height: camera.height,
@@ -56,7 +64,7 @@ pub fn camera_info(camera: &Camera, stamp_ns: u64) -> CameraInfo {
         d: camera.distortion.to_vec(),
         k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
         r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        p: [pfx, 0.0, pcx, 0.0, 0.0, pfy, pcy, 0.0, 0.0, 0.0, 1.0, 0.0],
         binning_x: 0,
         binning_y: 0,
         roi: RegionOfInterest::default(),
@@ -149,6 +157,17 @@ mod tests {
         assert_eq!(info.p[5], c.fy);
         assert_eq!(info.d, c.distortion.to_vec());
         assert_eq!((info.width, info.height), (c.width, c.height));
+        assert_eq!(info.p[0], c.fx);
+        // Rectified: P is the pinhole K′ of the published image, K and D
+        // still the lens (of the raw images recorded).
+        let mut r = c.clone();
+        r.rectify = true;
+        let info = camera_info(&r, 0);
+        let k = crate::rectify::optimal_new_k(&r);
+        assert_ne!(k[0], c.fx);
+        assert_eq!([info.p[0], info.p[5], info.p[2], info.p[6]], k);
+        assert_eq!(info.k[0], c.fx);
+        assert_eq!(info.d, c.distortion.to_vec());
     }
 
     #[test]

@@ -465,9 +465,15 @@ pub(super) fn open_transport(
         reason: format!("fused layout: {e}"),
     })?;
     let node = format!("hydraview-{}", std::process::id());
+    let models: Vec<_> = rig
+        .cameras
+        .iter()
+        .map(crate::rectify::published_model)
+        .collect();
     let fused = FusedPublisher::builder()
         .prefix(&config.prefix)
         .cameras(&layout)
+        .camera_models(&models)
         .qos(config.fused_qos)
         .node_name(&format!("{node}-fused"))
         .create()?;

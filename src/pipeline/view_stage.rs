@@ -305,10 +305,17 @@ impl ViewParts {
         let node = format!("hydraview-{}", std::process::id());
         let mut publishers = Vec::with_capacity(rings.len());
         for camera in 0..rings.len() {
+            let model = config
+                .rig
+                .cameras
+                .get(camera)
+                .map(crate::rectify::published_model)
+                .unwrap_or_default();
             publishers.push(
                 ViewPublisher::builder()
                     .prefix(&config.prefix)
                     .camera(layout, camera)
+                    .camera_model(model)
                     .qos(config.view_qos)
                     .node_name(&format!("{node}-view{camera}"))
                     .create()?,

@@ -10,7 +10,7 @@
 use iceoryx2::sample_mut::SampleMut;
 
 use hydraview_wire::header::{
-    CameraEntry, FusedHeader, PointsHeader, ViewHeader, MAX_CAMERAS, MAX_LAYERS,
+    CameraEntry, FusedHeader, PointsHeader, ViewHeader, WireCameraModel, MAX_CAMERAS, MAX_LAYERS,
 };
 use hydraview_wire::node::{CleanupReport, NodeOptions};
 use hydraview_wire::{
@@ -111,6 +111,7 @@ impl ServiceOptions {
 pub struct FusedPublisherBuilder {
     service: ServiceOptions,
     layout: Option<FusedLayout>,
+    models: Vec<WireCameraModel>,
 }
 
 /// Publisher of `<prefix>/fused`: one sample per scan holding every
@@ -136,6 +137,13 @@ impl FusedPublisherBuilder {
         self
     }
 
+    /// The lens model of each camera's layers, in camera order, written
+    /// into every header (`models`); cameras not given stay unknown.
+    pub fn camera_models(mut self, models: &[WireCameraModel]) -> Self {
+        self.models = models.to_vec();
+        self
+    }
+
     /// Removes stale resources of dead processes, opens or creates the
     /// service and its event service, and creates the publisher with
     /// samples of exactly the layout's size.
@@ -145,13 +153,18 @@ impl FusedPublisherBuilder {
             what: "FusedPublisher",
             setting: "cameras",
         })?;
-        let template = FusedHeader::for_layout(&layout).ok_or(TransportError::LayoutTooLarge {
-            service: service.clone(),
-            cameras: layout.cameras().len(),
-            layers: layout.layer_kinds().len(),
-            max_cameras: MAX_CAMERAS,
-            max_layers: MAX_LAYERS,
-        })?;
+        let mut template =
+            FusedHeader::for_layout(&layout).ok_or(TransportError::LayoutTooLarge {
+                service: service.clone(),
+                cameras: layout.cameras().len(),
+                layers: layout.layer_kinds().len(),
+                max_cameras: MAX_CAMERAS,
+                max_layers: MAX_LAYERS,
+            })?;
+        let n = template.models().len();
+        for (slot, m) in template.models[..n].iter_mut().zip(&self.models) {
+            *slot = *m;
+        }
         let o = &self.service;
         let channel = Channel::open(&o.node, service, o.qos, layout.total_size())?;
         Ok(FusedPublisher {
@@ -168,6 +181,7 @@ impl FusedPublisher {
         FusedPublisherBuilder {
             service: ServiceOptions::new(Qos::FRAMES, "hydraview-fused"),
             layout: None,
+            models: Vec::new(),
         }
     }
 
@@ -393,6 +407,7 @@ pub struct ViewPublisherBuilder {
     service: ServiceOptions,
     layout: Option<FusedLayout>,
     camera: usize,
+    model: WireCameraModel,
 }
 
 /// Publisher of `<prefix>/view/<i>`: camera `i`'s layers, sent as soon as
@@ -420,6 +435,12 @@ impl ViewPublisherBuilder {
         self
     }
 
+    /// The lens model of the camera's layers, written into every header.
+    pub fn camera_model(mut self, model: WireCameraModel) -> Self {
+        self.model = model;
+        self
+    }
+
     /// Opens or creates the service and creates the publisher.
     pub fn create(mut self) -> Result<ViewPublisher, TransportError> {
         let service = view_service_name(&self.service.prefix, self.camera);
@@ -443,7 +464,7 @@ impl ViewPublisherBuilder {
                 source,
             },
         )?;
-        let template =
+        let mut template =
             ViewHeader::for_camera(&layout, self.camera).ok_or(TransportError::LayoutTooLarge {
                 service: service.clone(),
                 cameras: 1,
@@ -451,6 +472,7 @@ impl ViewPublisherBuilder {
                 max_cameras: MAX_CAMERAS,
                 max_layers: MAX_LAYERS,
             })?;
+        template.model = self.model;
         let o = &mut self.service;
         if o.node.name.is_empty() {
             o.node.name = format!("hydraview-view-{}", self.camera);
@@ -471,6 +493,7 @@ impl ViewPublisher {
             service: ServiceOptions::new(Qos::VIEWS, ""),
             layout: None,
             camera: 0,
+            model: WireCameraModel::default(),
         }
     }
 

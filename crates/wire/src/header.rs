@@ -111,6 +111,46 @@ impl From<&LayerDesc> for WireLayer {
     }
 }
 
+/// Which lens model a camera's rgb layer (and its depth, projected the
+/// same way) follows: the [`WireCameraModel::model`] codes.
+pub mod camera_model {
+    /// Not stated (a publisher that sets no model; every field zero).
+    pub const UNKNOWN: u32 = 0;
+    /// The image as the camera took it: K and the Brown–Conrady terms of
+    /// the rig (`plumb_bob`, OpenCV order k1 k2 p1 p2 k3).
+    pub const DISTORTED: u32 = 1;
+    /// Undistorted: an ideal pinhole with the K given (the new K′ of the
+    /// rectification), distortion all zero.
+    pub const RECTIFIED: u32 = 2;
+}
+
+/// A camera's lens model as published: which model and the intrinsics the
+/// layers were made with. 80 bytes, appended after the camera entries (so
+/// every older field keeps its offset).
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("hydraview::WireCameraModel")]
+#[repr(C)]
+pub struct WireCameraModel {
+    /// [`camera_model`]: unknown, distorted or rectified.
+    pub model: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels (pixel centres at integers).
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// k1, k2, p1, p2, k3; all zero for a rectified image.
+    pub distortion: [f64; 5],
+}
+
+// The header types derive `Eq`; the model's f64 are plain data that is
+// never NaN on the wire (the rig validates them), so equality is total.
+impl Eq for WireCameraModel {}
+
 /// One camera's entry: sync outcome, image size and where its layers are.
 /// 328 bytes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
@@ -213,6 +253,9 @@ pub struct FusedHeader {
     pub reserved: u32,
     /// Per camera, clockwise; entries past `camera_count` are zero.
     pub cameras: [CameraEntry; MAX_CAMERAS],
+    /// Per camera, the lens model its layers follow; entries past
+    /// `camera_count` are zero.
+    pub models: [WireCameraModel; MAX_CAMERAS],
 }
 
 impl FusedHeader {
@@ -239,7 +282,13 @@ impl FusedHeader {
             camera_count: layout.cameras().len() as u32,
             reserved: 0,
             cameras,
+            models: [WireCameraModel::default(); MAX_CAMERAS],
         })
+    }
+
+    /// The valid camera models (one per entry of [`cameras`](Self::cameras)).
+    pub fn models(&self) -> &[WireCameraModel] {
+        &self.models[..(self.camera_count as usize).min(MAX_CAMERAS)]
     }
 
     /// The valid camera entries.
@@ -314,6 +363,8 @@ pub struct ViewHeader {
     pub reserved: u32,
     /// Sync outcome, size and layers (offsets from the payload start).
     pub camera: CameraEntry,
+    /// The lens model the layers follow.
+    pub model: WireCameraModel,
 }
 
 impl ViewHeader {
@@ -348,9 +399,10 @@ unsafe impl ZeroCopySend for ColoredPoint {
 
 const _: () = assert!(std::mem::size_of::<WireLayer>() == 32);
 const _: () = assert!(std::mem::size_of::<CameraEntry>() == 72 + 32 * MAX_LAYERS);
-const _: () = assert!(std::mem::size_of::<FusedHeader>() == 64 + 328 * MAX_CAMERAS);
+const _: () = assert!(std::mem::size_of::<WireCameraModel>() == 80);
+const _: () = assert!(std::mem::size_of::<FusedHeader>() == 64 + (328 + 80) * MAX_CAMERAS);
 const _: () = assert!(std::mem::size_of::<PointsHeader>() == 72);
-const _: () = assert!(std::mem::size_of::<ViewHeader>() == 56 + 328);
+const _: () = assert!(std::mem::size_of::<ViewHeader>() == 56 + 328 + 80);
 const _: () = assert!(std::mem::align_of::<FusedHeader>() == 8);
 
 #[cfg(test)]

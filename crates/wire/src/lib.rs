@@ -51,7 +51,8 @@ mod subscriber;
 
 pub use error::TransportError;
 pub use header::{
-    CameraEntry, FusedHeader, PointsHeader, SyncStatus, ViewHeader, WireLayer, MAX_CAMERAS,
+    camera_model, CameraEntry, FusedHeader, PointsHeader, SyncStatus, ViewHeader, WireCameraModel,
+    WireLayer, MAX_CAMERAS,
     MAX_LAYERS, WIRE_MAGIC, WIRE_VERSION,
 };
 pub use layout::{
