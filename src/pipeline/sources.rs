@@ -456,7 +456,8 @@ pub(super) fn camera_inputs(
             latency_ns: (cam.latency_ms * 1e6).round() as i64,
             exposure_ns: (cam.exposure_ms * 1e6).max(0.0).round() as u64,
         };
-        let settings = CaptureSettings::new(cam.name.clone(), stamp);
+        let mut settings = CaptureSettings::new(cam.name.clone(), stamp);
+        settings.nominal_fps = Some(cam.fps);
         let format = match cam.format {
             PixelFormat::Mjpg => CamFormat::Mjpeg,
             PixelFormat::Yuyv => CamFormat::Yuyv,
@@ -481,10 +482,18 @@ pub(super) fn camera_inputs(
                             fps: cam.fps.round() as u32,
                         },
                         buffer_count: 4,
-                        exposure: camera::Exposure::Manual {
-                            exposure_ns: stamp.exposure_ns,
+                        exposure: if cam.exposure_auto {
+                            camera::Exposure::Auto
+                        } else {
+                            camera::Exposure::Manual {
+                                exposure_ns: stamp.exposure_ns,
+                            }
                         },
-                        controls: Vec::new(),
+                        // V4L2 gain is an integer in the device's own units.
+                        controls: cam
+                            .gain
+                            .map(|g| vec![(camera::v4l_device::CID_GAIN, g.round() as i64)])
+                            .unwrap_or_default(),
                     },
                 };
                 (CameraOpener::V4l2(opener), 0, None)

@@ -54,6 +54,12 @@ pub struct CaptureSettings {
     pub max_bad_frames: u32,
     /// Reconnect delays.
     pub backoff: BackoffConfig,
+    /// Use the exposure the device reports per frame ([`RawBuffer::exposure_ns`]) for that
+    /// frame's midpoint (on by default; off only to measure what it is worth).
+    pub exposure_read_back: bool,
+    /// The frame rate asked for; a delivered rate below [`FrameRateWatch`]'s threshold of
+    /// it is reported. `None` watches nothing.
+    pub nominal_fps: Option<f64>,
 }
 
 impl CaptureSettings {
@@ -66,6 +72,8 @@ impl CaptureSettings {
             stall_timeout: Duration::from_secs(1),
             max_bad_frames: 10,
             backoff: BackoffConfig::default(),
+            exposure_read_back: true,
+            nominal_fps: None,
         }
     }
 }
@@ -186,9 +194,12 @@ impl CaptureCore {
                 }
             }
         }
+        // The frame's own exposure when the device reported it (auto exposure), unless
+        // read-back is off; else the configured one.
+        let exposure = raw.exposure_ns.filter(|_| self.settings.exposure_read_back);
         let time = self
             .mapper
-            .map(raw.sec, raw.usec, raw.flags, arrival_ns)
+            .map_with_exposure(raw.sec, raw.usec, raw.flags, arrival_ns, exposure)
             .map_err(|source| FrameFault::Timestamp { seq: dseq, source })?;
         let driver_ts_ns = timeval_ns(raw.sec, raw.usec)
             .ok()
@@ -207,6 +218,88 @@ impl CaptureCore {
             width: mode.width,
             height: mode.height,
             len: raw.bytes.len(),
+        })
+    }
+}
+
+/// Frames over which the delivered rate is measured: one second at 30 fps, long enough
+/// that scheduling jitter of the arrival times averages out.
+pub const RATE_WINDOW_FRAMES: usize = 30;
+
+/// A delivered rate below this fraction of the nominal one is reported (auto exposure
+/// lengthening frames in the dark halves it; jitter never costs 10 %).
+pub const RATE_LOW_FRACTION: f64 = 0.9;
+
+/// At most one low-rate report per this long, per camera.
+pub const RATE_REPORT_INTERVAL_NS: u64 = 60_000_000_000;
+
+/// Watches the frame rate a camera actually delivers (pure: fed each stored frame's
+/// arrival time). Auto exposure may lengthen the frame interval beyond the configured
+/// rate (UVC's "exposure priority"); the synchronizer's choice of frames then gets worse,
+/// and the operator should know.
+#[derive(Debug, Clone)]
+pub struct FrameRateWatch {
+    nominal_fps: f64,
+    arrivals: [u64; RATE_WINDOW_FRAMES],
+    filled: usize,
+    next: usize,
+    last_report_ns: Option<u64>,
+}
+
+/// A delivered frame rate below the configured one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LowFrameRate {
+    /// Frames per second over the last [`RATE_WINDOW_FRAMES`] frames.
+    pub delivered_fps: f64,
+    /// The configured rate.
+    pub nominal_fps: f64,
+}
+
+impl FrameRateWatch {
+    /// A watch for a camera configured at `nominal_fps`.
+    pub fn new(nominal_fps: f64) -> Self {
+        Self {
+            nominal_fps,
+            arrivals: [0; RATE_WINDOW_FRAMES],
+            filled: 0,
+            next: 0,
+            last_report_ns: None,
+        }
+    }
+
+    /// Forget the window (a new stream starts).
+    pub fn reset(&mut self) {
+        self.filled = 0;
+        self.next = 0;
+    }
+
+    /// One stored frame arrived at `arrival_ns`; returns a report when the window's rate
+    /// is below [`RATE_LOW_FRACTION`] of nominal and none was given for
+    /// [`RATE_REPORT_INTERVAL_NS`].
+    pub fn on_frame(&mut self, arrival_ns: u64) -> Option<LowFrameRate> {
+        self.arrivals[self.next] = arrival_ns;
+        self.next = (self.next + 1) % RATE_WINDOW_FRAMES;
+        self.filled = (self.filled + 1).min(RATE_WINDOW_FRAMES);
+        if self.filled < RATE_WINDOW_FRAMES {
+            return None;
+        }
+        // `next` now indexes the oldest arrival of the full window.
+        let oldest = self.arrivals[self.next];
+        let span = arrival_ns.checked_sub(oldest).filter(|&s| s > 0)?;
+        let delivered_fps = (RATE_WINDOW_FRAMES - 1) as f64 * 1e9 / span as f64;
+        if delivered_fps >= self.nominal_fps * RATE_LOW_FRACTION {
+            return None;
+        }
+        if self
+            .last_report_ns
+            .is_some_and(|t| arrival_ns.saturating_sub(t) < RATE_REPORT_INTERVAL_NS)
+        {
+            return None;
+        }
+        self.last_report_ns = Some(arrival_ns);
+        Some(LowFrameRate {
+            delivered_fps,
+            nominal_fps: self.nominal_fps,
         })
     }
 }
@@ -371,7 +464,7 @@ impl CameraHealth {
 }
 
 /// Something a camera task reports.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum CameraEvent {
     /// The device was opened and streams.
     Opened {
@@ -413,6 +506,16 @@ pub enum CameraEvent {
         /// Camera name.
         camera: String,
     },
+    /// The camera delivers fewer frames than configured (auto exposure lengthening
+    /// frames, USB bandwidth); reported at most once a minute.
+    FrameRateLow {
+        /// Camera name.
+        camera: String,
+        /// Frames per second delivered over the last second or so.
+        delivered_fps: f64,
+        /// The configured rate.
+        nominal_fps: f64,
+    },
     /// The task gave up on a configuration that cannot work.
     Failed {
         /// Camera name.
@@ -443,6 +546,7 @@ mod tests {
             sec: 10,
             usec: sequence as i64 * 33_333,
             flags,
+            exposure_ns: None,
         }
     }
 
@@ -541,5 +645,36 @@ mod tests {
         assert_eq!(b.attempts(), 4);
         b.reset();
         assert_eq!(b.next_delay(), Duration::from_millis(100));
+    }
+
+    #[test]
+    fn frame_rate_watch_reports_a_slow_camera_once_a_minute() {
+        let mut w = FrameRateWatch::new(30.0);
+        // At the configured rate (with ±3 ms jitter): nothing.
+        let mut t = 1_000_000_000u64;
+        for i in 0..200u64 {
+            t += 33_333_333 + (i % 3) * 3_000_000 - 3_000_000;
+            assert_eq!(w.on_frame(t), None, "frame {i}");
+        }
+        // 20 fps: reported as soon as the window's rate falls under 27 fps…
+        let mut reports = Vec::new();
+        for _ in 0..(20 * 120) {
+            t += 50_000_000;
+            if let Some(r) = w.on_frame(t) {
+                reports.push((t, r));
+            }
+        }
+        // …then again a minute later: 120 s → 2 reports.
+        assert_eq!(reports.len(), 2, "{reports:?}");
+        let first = reports[0].1.delivered_fps;
+        assert!(first > 19.5 && first < 27.0, "{first}");
+        assert!((reports[1].1.delivered_fps - 20.0).abs() < 0.5);
+        assert!(reports[1].0 - reports[0].0 >= RATE_REPORT_INTERVAL_NS);
+        // 28 fps is within the tolerance.
+        let mut w = FrameRateWatch::new(30.0);
+        for _ in 0..100 {
+            t += 35_700_000;
+            assert_eq!(w.on_frame(t), None);
+        }
     }
 }

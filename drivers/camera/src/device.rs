@@ -25,6 +25,10 @@ pub struct RawBuffer<'a> {
     pub usec: i64,
     /// `v4l2_buffer.flags`, raw.
     pub flags: u32,
+    /// This frame's exposure time as the device reported it (per-buffer metadata, or the
+    /// exposure control read back at dequeue under auto exposure); `None` when the device
+    /// reports none and the configured exposure stands.
+    pub exposure_ns: Option<u64>,
 }
 
 /// A streaming capture device.

@@ -34,7 +34,10 @@ pub mod task;
 pub mod timestamp;
 pub mod v4l_device;
 
-pub use capture::{CameraEvent, CameraHealth, CameraState, CaptureCore, CaptureSettings};
+pub use capture::{
+    CameraEvent, CameraHealth, CameraState, CaptureCore, CaptureSettings, FrameRateWatch,
+    LowFrameRate,
+};
 pub use decode::{decode_frame_into, decode_mjpeg_into, yuyv_to_rgb_into, DecodeError};
 pub use device::{Device, Opener, RawBuffer};
 pub use error::{DeviceError, OpenError, Recovery};

@@ -245,6 +245,8 @@ impl Device for ReplayDevice {
             sec: (stamp / 1_000_000_000) as i64,
             usec: ((stamp % 1_000_000_000) / 1_000) as i64,
             flags: flags_bits,
+            // The recorded stamps are midpoints already; nothing to re-derive.
+            exposure_ns: None,
         })
     }
 }

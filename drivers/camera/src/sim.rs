@@ -15,6 +15,22 @@ use crate::device::{Device, Opener, RawBuffer};
 use crate::error::{DeviceError, OpenError};
 use crate::format::ModeRequest;
 
+/// Auto exposure as the simulated device runs it, for frame `frame` of a drive into a
+/// tunnel and out again: the exposure time climbs from 1 ms (daylight) to 30 ms (tunnel)
+/// over 30 frames, holds for 10, falls back over 20, and repeats every 60 frames. No two
+/// neighbouring frames share an exposure on the ramps, so a stamp that assumes a fixed
+/// exposure is wrong by up to half the swing.
+pub fn tunnel_exposure_ns(frame: u32) -> u64 {
+    const MIN: u64 = 1_000_000;
+    const MAX: u64 = 30_000_000;
+    let i = u64::from(frame % 60);
+    match i {
+        0..=29 => MIN + (MAX - MIN) * i / 29,
+        30..=39 => MAX,
+        _ => MAX - (MAX - MIN) * (i - 39) / 20,
+    }
+}
+
 /// One scripted result of a dequeue.
 #[derive(Debug, Clone)]
 pub enum SimItem {
@@ -30,6 +46,9 @@ pub enum SimItem {
         usec: i64,
         /// `flags`.
         flags: u32,
+        /// The exposure the simulated device reports for this frame (as a real one does
+        /// under auto exposure), if any.
+        exposure_ns: Option<u64>,
     },
     /// The dequeue fails with this errno.
     Errno(i32),
@@ -72,6 +91,26 @@ impl SimControl {
             sec: (stamp_ns / 1_000_000_000) as i64,
             usec: ((stamp_ns % 1_000_000_000) / 1_000) as i64,
             flags,
+            exposure_ns: None,
+        });
+    }
+
+    /// Queue a frame exposed for `exposure_ns`, which the device reports with it.
+    pub fn frame_exposed(
+        &self,
+        bytes: Vec<u8>,
+        sequence: u32,
+        stamp_ns: u64,
+        flags: u32,
+        exposure_ns: u64,
+    ) {
+        self.push(SimItem::Frame {
+            bytes,
+            sequence,
+            sec: (stamp_ns / 1_000_000_000) as i64,
+            usec: ((stamp_ns % 1_000_000_000) / 1_000) as i64,
+            flags,
+            exposure_ns: Some(exposure_ns),
         });
     }
 
@@ -234,6 +273,7 @@ impl Device for SimDevice {
                 sec,
                 usec,
                 flags,
+                exposure_ns,
             }) => {
                 self.current = bytes;
                 Ok(RawBuffer {
@@ -242,6 +282,7 @@ impl Device for SimDevice {
                     sec,
                     usec,
                     flags,
+                    exposure_ns,
                 })
             }
         }

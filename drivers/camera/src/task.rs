@@ -16,6 +16,7 @@ use tokio::sync::mpsc;
 
 use crate::capture::{
     Backoff, BadFrameAction, CameraEvent, CameraHealth, CameraState, CaptureCore, CaptureSettings,
+    FrameRateWatch,
 };
 use crate::clock::monotonic_now_ns;
 use crate::device::{Device, Opener};
@@ -51,6 +52,7 @@ pub struct CameraTask<O: Opener> {
     ring: Arc<FrameRing>,
     health: Arc<CameraHealth>,
     events: Option<mpsc::Sender<CameraEvent>>,
+    rate: Option<FrameRateWatch>,
 }
 
 enum StreamEnd {
@@ -68,6 +70,7 @@ impl<O: Opener> CameraTask<O> {
     pub fn new(opener: O, settings: CaptureSettings, ring: Arc<FrameRing>) -> Self {
         Self {
             opener,
+            rate: settings.nominal_fps.map(FrameRateWatch::new),
             core: CaptureCore::new(settings),
             ring,
             health: Arc::new(CameraHealth::default()),
@@ -98,6 +101,16 @@ impl<O: Opener> CameraTask<O> {
             CameraEvent::BadFrame { camera, reason } => {
                 tracing::debug!(camera = %camera, "bad frame: {reason}")
             }
+            CameraEvent::FrameRateLow {
+                camera,
+                delivered_fps,
+                nominal_fps,
+            } => tracing::warn!(
+                camera = %camera,
+                "delivers {delivered_fps:.1} fps, configured {nominal_fps:.1} (auto exposure \
+                 lengthening frames? set exposure to a number of ms, or turn off the \
+                 camera's exposure priority)"
+            ),
             other => tracing::debug!("{other:?}"),
         }
         if let Some(tx) = &self.events {
@@ -174,6 +187,9 @@ impl<O: Opener> CameraTask<O> {
             return StreamEnd::Fault(e.to_string());
         }
         self.core.new_stream(dev.exposure_ns());
+        if let Some(r) = &mut self.rate {
+            r.reset();
+        }
         // SAFETY: `Device::ready_fd` stays open and the same until the device is dropped,
         // and `afd` is dropped before `dev` at the end of this function (both paths).
         let registered =
@@ -205,6 +221,15 @@ impl<O: Opener> CameraTask<O> {
                         Ok(meta) => {
                             self.ring.push(meta, raw.bytes);
                             self.health.frame(&meta, self.core.dropped_total());
+                            if let Some(low) =
+                                self.rate.as_mut().and_then(|r| r.on_frame(meta.arrival_ns))
+                            {
+                                self.emit(CameraEvent::FrameRateLow {
+                                    camera: self.name(),
+                                    delivered_fps: low.delivered_fps,
+                                    nominal_fps: low.nominal_fps,
+                                });
+                            }
                             backoff.reset();
                             if meta.dropped_before > 0 {
                                 self.emit(CameraEvent::Dropped {

@@ -178,13 +178,26 @@ impl TimestampMapper {
     }
 
     /// Map one buffer's stamp (`sec`, `usec`, `flags`) dequeued at `arrival_ns`
-    /// (CLOCK_MONOTONIC) to its exposure midpoint.
+    /// (CLOCK_MONOTONIC) to its exposure midpoint, with the configured exposure.
     pub fn map(
         &mut self,
         sec: i64,
         usec: i64,
         flags_bits: u32,
         arrival_ns: u64,
+    ) -> Result<FrameTime, TimestampError> {
+        self.map_with_exposure(sec, usec, flags_bits, arrival_ns, None)
+    }
+
+    /// [`map`](Self::map) with this frame's own exposure time when known (auto exposure,
+    /// read back from the device), else the configured one.
+    pub fn map_with_exposure(
+        &mut self,
+        sec: i64,
+        usec: i64,
+        flags_bits: u32,
+        arrival_ns: u64,
+        exposure_ns: Option<u64>,
     ) -> Result<FrameTime, TimestampError> {
         let source = StampSource::from_flags(flags_bits);
         let arrival = i128::from(arrival_ns);
@@ -209,7 +222,7 @@ impl TimestampMapper {
         } else {
             (event, source)
         };
-        let half = i128::from(self.cfg.exposure_ns) / 2;
+        let half = i128::from(exposure_ns.unwrap_or(self.cfg.exposure_ns)) / 2;
         let start_or_end = event - i128::from(self.cfg.latency_ns);
         let mid = match source {
             StampSource::StartOfExposure => start_or_end + half,

@@ -25,10 +25,15 @@ use crate::format::{
     fourcc_str, negotiate, DeviceCaps, FormatCaps, Interval, Intervals, ModeRequest, SizeCaps,
 };
 
+/// `V4L2_CID_GAIN`, for [`V4lConfig::controls`] (the rig's `gain`).
+pub const CID_GAIN: u32 = v4l_sys::V4L2_CID_GAIN;
+
 /// How exposure is set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Exposure {
-    /// Leave auto exposure on (exposure time unknown; the configured value is assumed).
+    /// Auto exposure (aperture priority: the camera picks the time). The exposure in use
+    /// is read back (`V4L2_CID_EXPOSURE_ABSOLUTE`) at every dequeue, so each frame's
+    /// midpoint uses its own exposure.
     Auto,
     /// Manual exposure of this many nanoseconds (rounded to the V4L2 unit of 100 µs).
     Manual {
@@ -86,6 +91,8 @@ pub struct V4lDevice {
     outstanding: Option<u32>,
     streaming: bool,
     exposure_ns: Option<u64>,
+    /// Auto exposure: read the exposure control back per frame.
+    auto_exposure: bool,
 }
 
 impl std::fmt::Debug for V4lDevice {
@@ -243,6 +250,7 @@ impl V4lDevice {
             outstanding: None,
             streaming: false,
             exposure_ns,
+            auto_exposure: cfg.exposure == Exposure::Auto,
         };
         me.map_buffers(cfg.buffer_count.max(2))?;
         Ok(me)
@@ -346,15 +354,22 @@ fn set_exposure(
     path: &Path,
     exposure: Exposure,
 ) -> Result<Option<u64>, OpenError> {
-    let Exposure::Manual { exposure_ns } = exposure else {
-        return Ok(None);
-    };
     let ctl_err = |control: &'static str| {
         move |source: io::Error| OpenError::Control {
             device: path.to_path_buf(),
             control,
             source,
         }
+    };
+    let Exposure::Manual { exposure_ns } = exposure else {
+        dev.set_control(Control {
+            id: v4l_sys::V4L2_CID_EXPOSURE_AUTO,
+            value: Value::Integer(i64::from(
+                v4l_sys::v4l2_exposure_auto_type_V4L2_EXPOSURE_APERTURE_PRIORITY,
+            )),
+        })
+        .map_err(ctl_err("exposure_auto=aperture_priority"))?;
+        return Ok(read_exposure(dev));
     };
     dev.set_control(Control {
         id: v4l_sys::V4L2_CID_EXPOSURE_AUTO,
@@ -385,6 +400,18 @@ fn set_exposure(
         Value::Integer(v) if v > 0 => Some(v as u64 * 100_000),
         _ => Some(units as u64 * 100_000),
     })
+}
+
+/// The exposure in use, from `V4L2_CID_EXPOSURE_ABSOLUTE` (units of 100 µs); `None` when
+/// the device does not report it.
+fn read_exposure(dev: &v4l::Device) -> Option<u64> {
+    match dev.control(v4l_sys::V4L2_CID_EXPOSURE_ABSOLUTE) {
+        Ok(Control {
+            value: Value::Integer(v),
+            ..
+        }) if v > 0 => Some(v as u64 * 100_000),
+        _ => None,
+    }
 }
 
 impl Device for V4lDevice {
@@ -440,12 +467,22 @@ impl Device for V4lDevice {
         // buffer until it is queued again, which only the next `dequeue` (needing
         // `&mut self`, so after this borrow ends) does.
         let bytes = unsafe { std::slice::from_raw_parts(map.ptr, used) };
+        // UVC has no per-buffer exposure metadata that V4L2 passes on, so under auto
+        // exposure the control is read right after the dequeue: the camera's auto
+        // exposure moves over several frames, so the value read is this frame's to
+        // within one step of that loop.
+        let exposure_ns = if self.auto_exposure {
+            read_exposure(&self.dev)
+        } else {
+            None
+        };
         Ok(RawBuffer {
             bytes,
             sequence: buf.sequence,
             sec: buf.timestamp.tv_sec as i64,
             usec: buf.timestamp.tv_usec as i64,
             flags: buf.flags,
+            exposure_ns,
         })
     }
 }
