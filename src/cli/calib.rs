@@ -36,6 +36,11 @@ enum CalibCommand {
     Extrinsics(super::calib_extrinsics::Args),
     /// Draw LiDAR points into recorded frames; print the edge-alignment score.
     Check(super::calib_check::Args),
+    /// Measure a camera's capture latency by filming `calib timecode` on
+    /// this computer's screen; `--write` puts `latency_ms` into the rig.
+    Latency(super::calib_latency::LatencyArgs),
+    /// Show a timecode of CLOCK_MONOTONIC full screen for `calib latency`.
+    Timecode(super::calib_latency::TimecodeArgs),
 }
 
 /// Runs the command.
@@ -45,6 +50,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         CalibCommand::Intrinsics(a) => super::calib_intrinsics::run(a),
         CalibCommand::Extrinsics(a) => super::calib_extrinsics::run(a),
         CalibCommand::Check(a) => super::calib_check::run(a),
+        CalibCommand::Latency(a) => super::calib_latency::run_latency(a),
+        CalibCommand::Timecode(a) => super::calib_latency::run_timecode(a),
     }
 }
 

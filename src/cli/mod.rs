@@ -8,6 +8,7 @@ pub mod calib;
 pub mod calib_check;
 pub mod calib_extrinsics;
 pub mod calib_intrinsics;
+pub mod calib_latency;
 pub mod cameras;
 pub mod decode;
 pub mod demo;
