@@ -84,7 +84,7 @@ fn six_vga_cameras_map_what_qos_predicts() {
     assert_eq!(publisher.qos(), Qos::FRAMES);
     assert_eq!(
         predicted,
-        Qos::FRAMES.shared_memory_bytes(layout.total_size(), 2688)
+        Qos::FRAMES.shared_memory_bytes(layout.total_size(), 3328)
     );
     println!(
         "payload {} B, {} samples",
@@ -129,7 +129,7 @@ fn max_subscribers_sizes_what_is_mapped() {
         let predicted = publisher.shared_memory_bytes();
         assert_eq!(
             predicted,
-            qos.shared_memory_bytes(layout.total_size(), 2688)
+            qos.shared_memory_bytes(layout.total_size(), 3328)
         );
         assert_close(
             &format!("fused, {n} subscribers"),
