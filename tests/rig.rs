@@ -699,3 +699,29 @@ fn rig_export_then_import_intrinsics_through_the_binary() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn exposure_is_auto_or_milliseconds_and_the_old_key_still_reads() {
+    let with = |line: &str| BASE.replace("exposure_ms = 10.0\n", line);
+    // The old key (BASE) reads as a manual exposure.
+    let old = Rig::from_toml_str(BASE).expect("old key");
+    assert_eq!(old.cameras[0].exposure_ms, 10.0);
+    assert!(!old.cameras[0].exposure_auto);
+    let manual = Rig::from_toml_str(&with("exposure = 8.5\ngain = 4\n")).expect("ms");
+    assert_eq!(manual.cameras[0].exposure_ms, 8.5);
+    assert_eq!(manual.cameras[0].gain, Some(4.0));
+    let auto = Rig::from_toml_str(&with("exposure = \"auto\"\nrectify = true\n")).expect("auto");
+    assert!(auto.cameras[0].exposure_auto && auto.cameras[0].rectify);
+    // Written back with the new key, read back equal.
+    for rig in [&old, &manual, &auto] {
+        let text = rig.to_toml_string();
+        assert!(text.contains("exposure = ") && !text.contains("exposure_ms"), "{text}");
+        assert_eq!(&Rig::from_toml_str(&text).expect("round trip"), rig);
+    }
+    let e = err_of(&with("exposure = \"bright\"\n"));
+    assert!(e.contains("`exposure`") && e.contains("bright"), "{e}");
+    let e = err_of(&BASE.replace("exposure_ms = 10.0\n", "exposure_ms = 10.0\nexposure = 5\n"));
+    assert!(e.contains("not both"), "{e}");
+    let e = err_of(&with("gain = -1\n"));
+    assert!(e.contains("`gain`"), "{e}");
+}
