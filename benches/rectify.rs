@@ -64,7 +64,9 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.sample_size(20);
-    g.bench_function("build_table", |b| b.iter(|| Rectification::new(black_box(&cam))));
+    g.bench_function("build_table", |b| {
+        b.iter(|| Rectification::new(black_box(&cam)))
+    });
     g.finish();
 }
 

@@ -305,19 +305,18 @@ pub fn remap_rgb(table: &Rectification, src: &[u8], dst: &mut [u8]) -> Result<()
         let w10 = (FRAC_ONE - fx) * fy;
         let w11 = fx * fy;
         let i = tap.index as usize * 3;
-        // In bounds by construction: the tap's neighbourhood was clamped
-        // to the image when the table was built for this size.
-        let (a, b, c, d) = (
-            &src[i..i + 3],
-            &src[i + right..i + right + 3],
-            &src[i + down..i + down + 3],
-            &src[i + down + right..i + down + right + 3],
-        );
+        // One window over the 2×2 neighbourhood: in bounds by construction
+        // (the neighbourhood was clamped to the image when the table was
+        // built for this size), and a single check per pixel.
+        let Some(win) = src.get(i..i + down + right + 3) else {
+            out.fill(0);
+            continue;
+        };
         for ch in 0..3 {
-            let acc = u32::from(a[ch]) * w00
-                + u32::from(b[ch]) * w01
-                + u32::from(c[ch]) * w10
-                + u32::from(d[ch]) * w11;
+            let acc = u32::from(win[ch]) * w00
+                + u32::from(win[right + ch]) * w01
+                + u32::from(win[down + ch]) * w10
+                + u32::from(win[down + right + ch]) * w11;
             out[ch] = ((acc + (1 << (2 * FRAC_BITS - 1))) >> (2 * FRAC_BITS)) as u8;
         }
     }
@@ -417,7 +416,11 @@ mod tests {
         // Barrel distortion: the undistorted edge midpoints lie outside
         // the original frame, so K′ sees a wider angle than K (fx′ < fx)
         // while the corners beyond the inner rectangle are cropped.
-        assert!(r.new_k()[0] < cam.fx && r.new_k()[1] < cam.fy, "{:?}", r.new_k());
+        assert!(
+            r.new_k()[0] < cam.fx && r.new_k()[1] < cam.fy,
+            "{:?}",
+            r.new_k()
+        );
         let inner = r
             .taps()
             .iter()
@@ -436,9 +439,21 @@ mod tests {
         let r = Rectification::new(&camera([0.0; 5], 8, 4));
         let mut dst = vec![0u8; 8 * 4 * 3];
         let e = remap_rgb(&r, &[0u8; 10], &mut dst).unwrap_err();
-        assert!(matches!(e, RemapError::Size { which: "source", .. }));
+        assert!(matches!(
+            e,
+            RemapError::Size {
+                which: "source",
+                ..
+            }
+        ));
         let e = remap_rgb(&r, &[0u8; 96], &mut dst[..5]).unwrap_err();
-        assert!(matches!(e, RemapError::Size { which: "destination", .. }));
+        assert!(matches!(
+            e,
+            RemapError::Size {
+                which: "destination",
+                ..
+            }
+        ));
     }
 
     #[test]

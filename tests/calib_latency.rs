@@ -49,8 +49,15 @@ fn measure(true_latency_ns: u64) -> (f64, f64, usize) {
             exposure_ns: EXPOSURE_NS,
         },
     );
-    let filmed = film(opener, settings, W, H, frames as usize, Duration::from_secs(20))
-        .expect("filming works");
+    let filmed = film(
+        opener,
+        settings,
+        W,
+        H,
+        frames as usize,
+        Duration::from_secs(20),
+    )
+    .expect("filming works");
     assert_eq!(filmed.frames, frames as usize);
     let e = estimate_latency(&filmed.samples, REFRESH_NS, EXPOSURE_NS).expect("estimate");
     (e.correction_ms, e.half_width_ms, filmed.samples.len())

@@ -95,7 +95,11 @@ fn rectified_image_matches_opencv_remap() {
         "new_k": rect.new_k(),
     });
     std::fs::write(dir.join("params.json"), params.to_string()).expect("params");
-    let out = Command::new(&py).arg(CHECK).arg(&dir).output().expect("run check.py");
+    let out = Command::new(&py)
+        .arg(CHECK)
+        .arg(&dir)
+        .output()
+        .expect("run check.py");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -113,6 +117,9 @@ fn rectified_image_matches_opencv_remap() {
     assert!(mean <= 0.5, "mean |ours − OpenCV| = {mean} grey levels");
     // OpenCV undistorts the border grid with 5 fixed iterations (ours
     // converges), hence a small tolerance.
-    assert!(k_dev < 1.0, "K′ is {k_dev} px from getOptimalNewCameraMatrix");
+    assert!(
+        k_dev < 1.0,
+        "K′ is {k_dev} px from getOptimalNewCameraMatrix"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

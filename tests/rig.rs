@@ -715,7 +715,10 @@ fn exposure_is_auto_or_milliseconds_and_the_old_key_still_reads() {
     // Written back with the new key, read back equal.
     for rig in [&old, &manual, &auto] {
         let text = rig.to_toml_string();
-        assert!(text.contains("exposure = ") && !text.contains("exposure_ms"), "{text}");
+        assert!(
+            text.contains("exposure = ") && !text.contains("exposure_ms"),
+            "{text}"
+        );
         assert_eq!(&Rig::from_toml_str(&text).expect("round trip"), rig);
     }
     let e = err_of(&with("exposure = \"bright\"\n"));

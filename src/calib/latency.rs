@@ -84,7 +84,8 @@ fn cell_mean(rgb: &[u8], width: u32, height: u32, col: u32, row: u32) -> f64 {
         for x in (x0 + qx)..(x1 - qx) {
             let i = ((y * width + x) * 3) as usize;
             // Rec. 601 luma in integers (×1000).
-            sum += 299 * u64::from(rgb[i]) + 587 * u64::from(rgb[i + 1]) + 114 * u64::from(rgb[i + 2]);
+            sum +=
+                299 * u64::from(rgb[i]) + 587 * u64::from(rgb[i + 1]) + 114 * u64::from(rgb[i + 2]);
             n += 1000;
         }
     }
@@ -106,7 +107,11 @@ pub fn read_timecode(rgb: &[u8], width: u32, height: u32) -> Option<u64> {
     let reference: Vec<f64> = (0..COLS)
         .map(|c| cell_mean(rgb, width, height, c, 0))
         .collect();
-    let white = reference.iter().step_by(2).copied().fold(f64::INFINITY, f64::min);
+    let white = reference
+        .iter()
+        .step_by(2)
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     let black = reference
         .iter()
         .skip(1)
@@ -245,9 +250,16 @@ mod tests {
         let mut b = vec![0u8; img.len()];
         render_timecode(10_000, w, h, &mut a);
         render_timecode(10_017, w, h, &mut b);
-        let blend: Vec<u8> = a.iter().zip(&b).map(|(x, y)| ((u16::from(*x) + u16::from(*y)) / 2) as u8).collect();
+        let blend: Vec<u8> = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| ((u16::from(*x) + u16::from(*y)) / 2) as u8)
+            .collect();
         let r = read_timecode(&blend, w, h);
-        assert!(r.is_none() || r == Some(10_000) || r == Some(10_017), "{r:?}");
+        assert!(
+            r.is_none() || r == Some(10_000) || r == Some(10_017),
+            "{r:?}"
+        );
         // A flat grey frame has no code.
         assert_eq!(read_timecode(&vec![128u8; img.len()], w, h), None);
     }
@@ -268,7 +280,10 @@ mod tests {
             })
             .collect();
         let e = estimate_latency(&samples, refresh, 2_000_000).unwrap();
-        assert!((e.correction_ms - 23.4).abs() <= e.half_width_ms + 1e-9, "{e:?}");
+        assert!(
+            (e.correction_ms - 23.4).abs() <= e.half_width_ms + 1e-9,
+            "{e:?}"
+        );
         assert!(e.half_width_ms < 2.5, "{e:?}");
         assert!(matches!(
             estimate_latency(&samples[..5], refresh, 0),

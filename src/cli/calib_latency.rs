@@ -98,7 +98,10 @@ pub fn run_latency(a: LatencyArgs) -> anyhow::Result<()> {
         );
     }
     if !(a.refresh_hz.is_finite() && a.refresh_hz > 0.0) {
-        anyhow::bail!("--refresh-hz must be a positive number, got {}", a.refresh_hz);
+        anyhow::bail!(
+            "--refresh-hz must be a positive number, got {}",
+            a.refresh_hz
+        );
     }
     let refresh_ns = (1e9 / a.refresh_hz).round() as u64;
     let e = estimate_latency(&filmed.samples, refresh_ns, exposure_ns)?;
@@ -141,12 +144,20 @@ pub fn run_timecode(a: TimecodeArgs) -> anyhow::Result<()> {
     }
     let (w, h, stride, bpp) = fb_geometry(&a.fb)?;
     if bpp != 32 {
-        anyhow::bail!("{}: {bpp} bits per pixel, only 32 is supported", a.fb.display());
+        anyhow::bail!(
+            "{}: {bpp} bits per pixel, only 32 is supported",
+            a.fb.display()
+        );
     }
     let mut fb = std::fs::OpenOptions::new()
         .write(true)
         .open(&a.fb)
-        .with_context(|| format!("opening {} (run on a text console, in group video)", a.fb.display()))?;
+        .with_context(|| {
+            format!(
+                "opening {} (run on a text console, in group video)",
+                a.fb.display()
+            )
+        })?;
     let mut rgb = vec![0u8; (w * h * 3) as usize];
     let mut out = vec![0u8; (stride * h) as usize];
     let end = std::time::Instant::now() + Duration::from_secs(a.seconds);

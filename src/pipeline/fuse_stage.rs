@@ -67,9 +67,7 @@ impl CameraCtx {
             .iter()
             .zip(rings)
             .map(|(c, ring)| {
-                let rectify = c
-                    .rectify
-                    .then(|| crate::rectify::Rectification::new(c));
+                let rectify = c.rectify.then(|| crate::rectify::Rectification::new(c));
                 let published = rectify
                     .as_ref()
                     .map_or_else(|| c.clone(), |r| r.pinhole_camera(c));
@@ -771,6 +769,74 @@ fn camera_work(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rectify_camera_publishes_the_remapped_image_and_projects_through_k_prime() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.toml");
+        let mut rig = crate::rig::Rig::load(std::path::Path::new(path)).expect("shipped rig");
+        rig.cameras.truncate(2);
+        rig.cameras[0].rectify = true;
+        let (w, h) = (rig.cameras[0].width, rig.cameras[0].height);
+        let rgb: Vec<u8> = (0..w * h * 3)
+            .map(|i| ((i / 3 % w) * 255 / w) as u8)
+            .collect();
+        let mut jpeg = Vec::new();
+        jpeg_encoder::Encoder::new(&mut jpeg, 90)
+            .encode(&rgb, w as u16, h as u16, jpeg_encoder::ColorType::Rgb)
+            .expect("encode");
+        let rings: Vec<Arc<FrameRing>> = (0..2)
+            .map(|_| Arc::new(FrameRing::new(2, jpeg.len())))
+            .collect();
+        let meta = camera::FrameMeta {
+            seq: 0,
+            driver_seq: 0,
+            time_ns: 1,
+            basis: camera::TimeBasis::Monotonic,
+            driver_ts_ns: 1,
+            flags: 0,
+            arrival_ns: 1,
+            dropped_before: 0,
+            format: camera::PixelFormat::Mjpeg,
+            width: w,
+            height: h,
+            len: jpeg.len(),
+        };
+        for r in &rings {
+            r.push(meta, &jpeg);
+        }
+        let ctxs = CameraCtx::for_rig(&rig, &rings);
+        let stats = PipelineStats::new(2);
+        let mut scratch = Vec::new();
+        let mut plain = vec![0u8; rgb.len()];
+        let mut rectified = vec![0u8; rgb.len()];
+        ctxs[1]
+            .decode(0, &mut scratch, &mut plain, &stats)
+            .expect("decode");
+        ctxs[0]
+            .decode(0, &mut scratch, &mut rectified, &stats)
+            .expect("decode");
+        let table = crate::rectify::Rectification::new(&rig.cameras[0]);
+        let mut want = vec![0u8; rgb.len()];
+        crate::rectify::remap_rgb(&table, &plain, &mut want).expect("remap");
+        assert_eq!(rectified, want);
+        assert_ne!(rectified, plain);
+        // Projection follows the published image: K′, no distortion.
+        let p = [5.0f32, -0.8, 0.3];
+        let k = table.new_k();
+        let cam = &rig.cameras[0];
+        let xc = cam.rotation[0][0] * 5.0 + cam.rotation[0][1] * -0.8 + cam.rotation[0][2] * 0.3;
+        let yc = cam.rotation[1][0] * 5.0 + cam.rotation[1][1] * -0.8 + cam.rotation[1][2] * 0.3;
+        let zc = cam.rotation[2][0] * 5.0 + cam.rotation[2][1] * -0.8 + cam.rotation[2][2] * 0.3;
+        let (xc, yc, zc) = (
+            xc + cam.translation[0],
+            yc + cam.translation[1],
+            zc + cam.translation[2],
+        );
+        let q = ctxs[0].model.project(p).expect("in view");
+        let want_u = k[0] * (xc / zc) + k[2];
+        let want_v = k[1] * (yc / zc) + k[3];
+        assert!((f64::from(q.u) - want_u).abs() < 1e-2 && (f64::from(q.v) - want_v).abs() < 1e-2);
+    }
 
     #[test]
     fn a_sample_first_seen_is_cleared_whole_then_tracked() {

@@ -52,8 +52,7 @@ mod subscriber;
 pub use error::TransportError;
 pub use header::{
     camera_model, CameraEntry, FusedHeader, PointsHeader, SyncStatus, ViewHeader, WireCameraModel,
-    WireLayer, MAX_CAMERAS,
-    MAX_LAYERS, WIRE_MAGIC, WIRE_VERSION,
+    WireLayer, MAX_CAMERAS, MAX_LAYERS, WIRE_MAGIC, WIRE_VERSION,
 };
 pub use layout::{
     CameraLayers, CameraLayersMut, CameraLayout, ElementType, FusedBuffer, FusedLayout, LayerDesc,

@@ -113,7 +113,10 @@ async fn read_back_exposure_puts_each_stamp_on_its_midpoint() {
     assert!(w <= 1_000, "with read-back the stamp is off by {w} ns");
     // Half the swing above the configured 10 ms: (30 − 10) / 2 = 10 ms.
     assert!(wo >= 9_000_000, "without read-back only {wo} ns off?");
-    assert!(mean_wo >= 3_000_000, "mean error without read-back {mean_wo} ns");
+    assert!(
+        mean_wo >= 3_000_000,
+        "mean error without read-back {mean_wo} ns"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
