@@ -305,18 +305,25 @@ pub fn remap_rgb(table: &Rectification, src: &[u8], dst: &mut [u8]) -> Result<()
         let w10 = (FRAC_ONE - fx) * fy;
         let w11 = fx * fy;
         let i = tap.index as usize * 3;
-        // One window over the 2×2 neighbourhood: in bounds by construction
-        // (the neighbourhood was clamped to the image when the table was
-        // built for this size), and a single check per pixel.
-        let Some(win) = src.get(i..i + down + right + 3) else {
+        // The two rows of the 2×2 neighbourhood as fixed-size arrays: two
+        // bounds checks per pixel, constant indices after. In bounds by
+        // construction (the neighbourhood was clamped to the image when
+        // the table was built for this size); a 1-pixel-wide or -high
+        // image repeats its pixel instead (`right`/`down` = 0).
+        let row = |at: usize| -> Option<[u8; 6]> {
+            let px = src.get(at..at + 3)?;
+            let nx = src.get(at + right..at + right + 3)?;
+            Some([px[0], px[1], px[2], nx[0], nx[1], nx[2]])
+        };
+        let (Some(top), Some(bottom)) = (row(i), row(i + down)) else {
             out.fill(0);
             continue;
         };
         for ch in 0..3 {
-            let acc = u32::from(win[ch]) * w00
-                + u32::from(win[right + ch]) * w01
-                + u32::from(win[down + ch]) * w10
-                + u32::from(win[down + right + ch]) * w11;
+            let acc = u32::from(top[ch]) * w00
+                + u32::from(top[3 + ch]) * w01
+                + u32::from(bottom[ch]) * w10
+                + u32::from(bottom[3 + ch]) * w11;
             out[ch] = ((acc + (1 << (2 * FRAC_BITS - 1))) >> (2 * FRAC_BITS)) as u8;
         }
     }
