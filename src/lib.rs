@@ -14,6 +14,7 @@ pub mod overlay;
 pub mod pipeline;
 pub mod plot;
 pub mod projection;
+pub mod rectify;
 pub mod rig;
 pub mod roi;
 pub mod sim;
