@@ -287,3 +287,30 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn encode_round_trips_through_parse() {
+    let sentence = nmea::sentence("GPRMC,105930.25,A,4807.038,N,01131.000,E,0.0,,221226,,,A");
+    let thermal = velodyne::position::Thermal {
+        top_board_c: 40,
+        bottom_board_c: 37,
+        shutdown: false,
+    };
+    let bytes =
+        velodyne::position::encode(1_770_250_000, PpsStatus::Locked, thermal, Some(&sentence))
+            .expect("fits");
+    let packet = PositionPacket::parse(&bytes).expect("parses");
+    assert_eq!(packet.toh_us, 1_770_250_000);
+    assert_eq!(packet.pps, PpsStatus::Locked);
+    assert_eq!(packet.thermal, thermal);
+    assert_eq!(packet.nmea_raw.as_deref(), Some(sentence.as_str()));
+    // 2026-12-22 10:00:00 UTC, plus the 29 min 30.25 s of the stamp.
+    assert_eq!(packet.utc_top_of_hour_unix_s(), Some(1_797_933_600));
+    assert_eq!(
+        packet.utc_unix_ns(),
+        Some(1_797_933_600_000_000_000 + 1_770_250_000_000)
+    );
+    let too_long = "$".repeat(127);
+    assert!(velodyne::position::encode(0, PpsStatus::Absent, thermal, Some(&too_long)).is_none());
+    assert!(velodyne::position::encode(3_600_000_000, PpsStatus::Absent, thermal, None).is_none());
+}

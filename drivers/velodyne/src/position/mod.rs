@@ -192,6 +192,41 @@ impl PositionPacket {
     }
 }
 
+/// The longest NMEA sentence (with CR LF) a VLP-16 position packet holds
+/// at [`NMEA_OFFSET`]: the rest of the packet up to the 178 reserved bytes
+/// is 128 bytes (NMEA itself caps sentences at 82).
+pub const NMEA_FIELD_LEN: usize = 128;
+
+/// Builds a position packet as a VLP-16 sends it: `toh_us` at 0xC6, the
+/// PPS byte, `thermal`, and `sentence` (without CR LF, which is added) at
+/// 0xCE. For simulators and tests that talk to the real receive path;
+/// `None` when `toh_us` is not below an hour or the sentence does not fit.
+pub fn encode(
+    toh_us: u32,
+    pps: PpsStatus,
+    thermal: Thermal,
+    sentence: Option<&str>,
+) -> Option<[u8; POSITION_PACKET_LEN]> {
+    if toh_us >= HOUR_US {
+        return None;
+    }
+    let mut p = [0u8; POSITION_PACKET_LEN];
+    p[TIMESTAMP_OFFSET..TIMESTAMP_OFFSET + 4].copy_from_slice(&toh_us.to_le_bytes());
+    p[PPS_STATUS_OFFSET] = pps as u8;
+    p[TOP_BOARD_TEMP_OFFSET] = thermal.top_board_c;
+    p[BOTTOM_BOARD_TEMP_OFFSET] = thermal.bottom_board_c;
+    p[THERMAL_STATUS_OFFSET] = u8::from(thermal.shutdown);
+    if let Some(text) = sentence {
+        let bytes = text.as_bytes();
+        if bytes.len() + 2 > NMEA_FIELD_LEN {
+            return None;
+        }
+        p[NMEA_OFFSET..NMEA_OFFSET + bytes.len()].copy_from_slice(bytes);
+        p[NMEA_OFFSET + bytes.len()..NMEA_OFFSET + bytes.len() + 2].copy_from_slice(b"\r\n");
+    }
+    Some(p)
+}
+
 /// The sentence bytes at the NMEA offset: `None` when the field is all zero,
 /// else everything before the first CR LF.
 fn sentence_bytes(field: &[u8]) -> Result<Option<&[u8]>, PositionError> {

@@ -198,6 +198,12 @@ pub fn checksum(body: &[u8]) -> u8 {
     body.iter().fold(0, |acc, b| acc ^ b)
 }
 
+/// The sentence `$<body>*HH` for `body` (the text between `$` and `*`),
+/// with its checksum: what a GPS sends, without CR LF.
+pub fn sentence(body: &str) -> String {
+    format!("${body}*{:02X}", checksum(body.as_bytes()))
+}
+
 /// Parses one sentence, with or without the trailing CR LF, verifying its checksum.
 pub fn parse_sentence(sentence: &str) -> Result<Nmea, NmeaError> {
     let sentence = sentence.trim_end_matches(['\r', '\n']);
