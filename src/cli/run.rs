@@ -172,6 +172,7 @@ pub fn pipeline_config(c: &DaemonConfig, watchdog: Option<Duration>) -> Pipeline
     p.view_qos = Qos::VIEWS.with_max_subscribers(c.transport.max_view_subscribers);
     p.record = c.record_dir.clone();
     p.ros = c.ros.clone();
+    p.position_port = c.position_port;
     p.sync = SyncConfig {
         threshold: match c.sync {
             SyncThreshold::Auto => ThresholdMode::Auto,

@@ -16,7 +16,7 @@ use std::fmt::Write as _;
 use std::time::Duration;
 
 use hydraview::notify::NotifyState;
-use hydraview::pipeline::{Histogram, LatencySummary, PipelineEvent, Rates};
+use hydraview::pipeline::{Histogram, LatencySummary, OutputStatus, PipelineEvent, Rates};
 use hydraview::sync::SyncStatus;
 
 /// Something the shell must do.
@@ -118,6 +118,8 @@ pub struct Supervisor {
     stalled: bool,
     rates: Rates,
     latency: LatencySummary,
+    /// The recording's counts and the time source, of the last heartbeat.
+    outputs: OutputStatus,
     period_start: Duration,
     published: u64,
     end_to_end: Histogram,
@@ -138,6 +140,7 @@ impl Supervisor {
             stalled: false,
             rates: Rates::default(),
             latency: LatencySummary::default(),
+            outputs: OutputStatus::default(),
             period_start: Duration::ZERO,
             published: 0,
             end_to_end: Histogram::default(),
@@ -172,7 +175,11 @@ impl Supervisor {
                 scans,
                 rates,
                 latency,
-            } => self.on_heartbeat(*scans, rates, *latency, now),
+                outputs,
+            } => {
+                self.outputs = outputs.clone();
+                self.on_heartbeat(*scans, rates, *latency, now)
+            }
             PipelineEvent::Published(frame) => {
                 self.published += 1;
                 self.end_to_end
@@ -314,6 +321,10 @@ impl Supervisor {
             self.latency.p50_ns as f64 / 1e6,
             self.latency.p99_ns as f64 / 1e6,
         );
+        let outputs = self.outputs.to_string();
+        if !outputs.is_empty() {
+            let _ = write!(s, ", {outputs}");
+        }
         s
     }
 
@@ -388,6 +399,7 @@ mod tests {
                 p99_ns: 7_500_000,
                 max_ns: 9_000_000,
             },
+            outputs: OutputStatus::default(),
         }
     }
 

@@ -16,7 +16,8 @@ use super::{
     DEFAULT_MAX_VIEW_SUBSCRIBERS, DEFAULT_RECV_BUFFER_BYTES, DEFAULT_REORDER_PACKETS,
     MAX_REORDER_PACKETS, VELODYNE_DATA_PORT,
 };
-use crate::pipeline::{McapConfig, RosOutputConfig};
+use crate::pipeline::gps_time::DEFAULT_POSITION_PORT;
+use crate::pipeline::{McapConfig, RosOutputConfig, TimeSource};
 use crate::rig::Rig;
 
 #[derive(Debug, Deserialize)]
@@ -53,6 +54,7 @@ struct LidarInputSection {
     port: Option<i64>,
     sensor: Option<String>,
     recv_buffer_bytes: Option<i64>,
+    position_port: Option<i64>,
     path: Option<String>,
     pace: Option<String>,
 }
@@ -100,6 +102,8 @@ struct RecordSection {
     rotate_mb: Option<f64>,
     rotate_s: Option<f64>,
     raw_inputs: Option<bool>,
+    time_source: Option<String>,
+    depth: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -279,6 +283,7 @@ impl ConfigFile {
         let ctx = Ctx { path, dir };
         let (rig, rig_source) = self.rig(&ctx)?;
         let ros = self.ros(&ctx)?;
+        let position_port = position_port(&ctx, self.lidar_input.position_port)?;
         let lidar = lidar_input(&ctx, self.lidar_input)?;
         let cameras = camera_input(&ctx, self.camera_input, &rig)?;
         let transport = transport(&ctx, self.transport)?;
@@ -407,6 +412,7 @@ impl ConfigFile {
             workers,
             reorder_packets,
             record_dir,
+            position_port,
             ros,
             summary_period,
             watchdog,
@@ -438,10 +444,17 @@ impl ConfigFile {
                 )
             })?),
         };
+        let time_source = match self.record.time_source.as_deref() {
+            None => TimeSource::Host,
+            Some(t) => t
+                .parse::<TimeSource>()
+                .map_err(|reason| ctx.err("record.time_source", reason))?,
+        };
         Ok(RosOutputConfig {
             namespace,
             mcap: self.record.mcap(ctx)?,
             foxglove,
+            time_source,
         })
     }
 
@@ -487,6 +500,23 @@ impl ConfigFile {
                 Ok((rig, RigSource::Inline))
             }
         }
+    }
+}
+
+/// `lidar_input.position_port`: the position packets' port (PPS, NMEA);
+/// 0 turns them off. A replay sends its position packets to a loopback
+/// socket of its own unless this is 0.
+fn position_port(ctx: &Ctx, port: Option<i64>) -> Result<Option<u16>, ConfigError> {
+    match port {
+        None => Ok(Some(DEFAULT_POSITION_PORT)),
+        Some(0) => Ok(None),
+        Some(p) => match u16::try_from(p) {
+            Ok(p) => Ok(Some(p)),
+            Err(_) => Err(ctx.err(
+                "lidar_input.position_port",
+                format!("must be in 0..=65535 (0: no position packets), got {p}"),
+            )),
+        },
     }
 }
 

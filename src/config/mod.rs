@@ -82,6 +82,9 @@ pub struct DaemonConfig {
     pub reorder_packets: u32,
     /// Directory to record raw inputs into while running, if any.
     pub record_dir: Option<PathBuf>,
+    /// UDP port of the LiDAR's position packets (`lidar_input.position_port`,
+    /// default 8308); `None` (`0`): not opened.
+    pub position_port: Option<u16>,
     /// The ROS 2 outputs: the MCAP recording (`[record] mcap`), the
     /// Foxglove live server (`[foxglove] listen`), their namespace.
     pub ros: crate::pipeline::RosOutputConfig,

@@ -186,7 +186,13 @@ pub(super) fn start(
         Counter::jobs_dropped,
     );
     let sync = SyncStage::for_pipeline(&config, job_tx, stats.clone())?;
-    let ros = RosOutput::for_pipeline(&config, &stats);
+    // Position packets are not replayed fast: stamps from the host clock.
+    let export_clock = Arc::new(super::gps_time::ExportClock::new(
+        config.ros.time_source,
+        super::ros_output::measure_utc(),
+        None,
+    ));
+    let ros = RosOutput::for_pipeline(&config, &stats, &export_clock);
     let raw = ros.as_ref().and_then(RosOutput::raw_inputs);
     let setup = FuseSetup::for_pipeline(&config, &rings, stats.clone(), events.clone(), ros);
     let last_packet_ns = Arc::new(AtomicU64::new(0));
@@ -236,6 +242,7 @@ pub(super) fn start(
         lidar_counters: counters,
         // No camera task runs: every camera's health stays unknown.
         camera_health: (0..cams).map(|_| Default::default()).collect(),
+        export_clock,
     })
 }
 

@@ -37,7 +37,10 @@ mod channels;
 mod clocked;
 mod fast;
 mod fuse_stage;
+pub mod gps_time;
 mod mcap_import;
+mod output_status;
+mod position_source;
 pub mod ratelimit;
 mod record;
 mod ros_output;
@@ -56,7 +59,9 @@ use std::time::Duration;
 
 pub use accounting::{LidarCounters, ScanLedger};
 pub use channels::Overflow;
+pub use gps_time::{GpsState, TimeSource, TimeStatus};
 pub use mcap_import::{import_mcap, McapImport, McapImportError};
+pub use output_status::OutputStatus;
 pub use record::RecordError;
 pub use ros_output::{McapConfig, RosOutputConfig};
 pub use sources::ReplayClock;
@@ -159,6 +164,10 @@ pub struct PipelineConfig {
     /// the sweep has left its sector and its frame is there (streaming
     /// synchronization), beside the whole-scan fused frame.
     pub stream_views: bool,
+    /// UDP port of the LiDAR's position packets (PPS, NMEA), received on
+    /// the data socket's address; `None`: not opened. A pcap replay sends
+    /// its position packets to a loopback socket of its own instead.
+    pub position_port: Option<u16>,
     /// `SO_RCVBUF` asked for the LiDAR socket (live or replay), bytes.
     pub recv_buffer_bytes: usize,
     /// Limits (and so shared memory) of `<prefix>/fused`.
@@ -188,6 +197,7 @@ impl PipelineConfig {
             heartbeat: Duration::from_secs(1),
             queue: 2,
             stream_views: true,
+            position_port: Some(gps_time::DEFAULT_POSITION_PORT),
             recv_buffer_bytes: velodyne::udp::DEFAULT_RECV_BUFFER,
             fused_qos: crate::transport::Qos::FRAMES,
             points_qos: crate::transport::Qos::POINTS,
@@ -235,6 +245,8 @@ pub enum PipelineEvent {
         rates: Rates,
         /// End-to-end latency (scan end → publish) so far.
         latency: LatencySummary,
+        /// The recording's counts and the time source.
+        outputs: OutputStatus,
     },
     /// A fused frame was sent.
     Published(PublishedFrame),

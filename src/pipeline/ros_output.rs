@@ -36,6 +36,7 @@ use ros2_msgs::{CdrEncode, RosMessage};
 use velodyne::scan::Scan;
 
 use super::fuse_stage::CameraCtx;
+use super::gps_time::ExportClock;
 use super::stats::{Counter, PipelineStats};
 use crate::export::{self, Topics, UtcMapping, LIDAR_FRAME};
 use crate::fusion::ColoredPoint;
@@ -81,6 +82,8 @@ pub struct RosOutputConfig {
     pub mcap: Option<McapConfig>,
     /// Serve live over the Foxglove WebSocket protocol on this address.
     pub foxglove: Option<SocketAddr>,
+    /// Where the UTC stamps come from (`[record] time_source`).
+    pub time_source: super::TimeSource,
 }
 
 impl RosOutputConfig {
@@ -141,6 +144,9 @@ pub(super) struct RosOutput {
     mcap_failed: bool,
     live: Option<LiveSink>,
     utc: UtcMapping,
+    /// The mapping `utc` is refreshed from (host, or GPS once locked).
+    clock: Arc<ExportClock>,
+    time: super::gps_time::RecordedTime,
     rig: Rig,
     names: Vec<String>,
     points: Topic,
@@ -164,11 +170,12 @@ impl RosOutput {
     pub fn for_pipeline(
         config: &super::PipelineConfig,
         stats: &Arc<PipelineStats>,
+        clock: &Arc<ExportClock>,
     ) -> Option<RosOutput> {
         config
             .ros
             .any()
-            .then(|| RosOutput::start(&config.ros, &config.rig, measure_utc(), stats.clone()))
+            .then(|| RosOutput::start(&config.ros, &config.rig, clock.clone(), stats.clone()))
     }
 
     /// Starts the configured sinks. One that cannot start is logged and
@@ -176,9 +183,10 @@ impl RosOutput {
     pub fn start(
         config: &RosOutputConfig,
         rig: &Rig,
-        utc: UtcMapping,
+        clock: Arc<ExportClock>,
         stats: Arc<PipelineStats>,
     ) -> RosOutput {
+        let utc = clock.mapping();
         let topics = Topics::new(&config.namespace, rig);
         let mut table = TopicTable { defs: Vec::new() };
         let cloud_schema = PointCloud2::schema();
@@ -199,16 +207,19 @@ impl RosOutput {
                 info: table.add(&c.camera_info, CameraInfo::TYPE_NAME, CameraInfo::schema()),
             })
             .collect();
+        let recorded = metadata(rig, &topics, utc, &clock);
         let mcap = config
             .mcap
             .as_ref()
-            .and_then(|m| start_mcap(m, &table, &topics, metadata(rig, &topics, utc)));
+            .and_then(|m| start_mcap(m, &table, &topics, recorded.clone()));
         let live = config.foxglove.and_then(|addr| start_live(addr, &table));
         RosOutput {
             mcap_failed: config.mcap.is_some() && mcap.is_none(),
             mcap,
             live,
             utc,
+            time: super::gps_time::RecordedTime::new(recorded),
+            clock,
             rig: rig.clone(),
             names: rig.cameras.iter().map(|c| c.name.clone()).collect(),
             points,
@@ -234,6 +245,7 @@ impl RosOutput {
             topics,
             names: self.names.clone(),
             utc: self.utc,
+            clock: self.clock.clone(),
             stats: self.stats.clone(),
             scan: Vec::new(),
             last_azimuth: None,
@@ -296,6 +308,8 @@ impl RosOutput {
         clouds: impl Iterator<Item = &'a [ColoredPoint]>,
         cameras: &[CameraCtx],
     ) {
+        let recording = self.mcap.as_ref().map(|m| m.recording.as_ref());
+        self.utc = self.time.update(&self.clock, recording, scan.end_ns);
         let scan_utc = self.utc.utc_ns(scan.start_ns);
         if self
             .static_at_ns
@@ -512,6 +526,10 @@ pub(super) struct RawInputs {
     topics: RawTopics,
     names: Vec<String>,
     utc: UtcMapping,
+    /// Where `utc` is refreshed from: the fuse stage may switch it to GPS
+    /// (after recording the new mapping); the revolution in flight then
+    /// keeps the mapping it started with.
+    clock: Arc<ExportClock>,
     stats: Arc<PipelineStats>,
     /// The revolution so far: arrival (monotonic ns) and packet.
     scan: Vec<(u64, [u8; VELODYNE_PACKET_SIZE])>,
@@ -543,6 +561,7 @@ impl RawInputs {
             .is_some_and(|last| u32::from(azimuth) + 18_000 < u32::from(last));
         if wrapped || self.scan.len() >= MAX_SCAN_PACKETS {
             self.flush_scan();
+            self.utc = self.clock.mapping();
         }
         self.last_azimuth = Some(azimuth);
         self.scan.push((arrival_ns, data));
@@ -554,14 +573,15 @@ impl RawInputs {
         let Some(&channel) = self.topics.images.get(camera) else {
             return;
         };
-        let stamp = self.utc.utc_ns(time_ns);
+        let utc = self.clock.mapping();
+        let stamp = utc.utc_ns(time_ns);
         let msg = CompressedImage {
             header: Header::new(stamp, self.names.get(camera).cloned().unwrap_or_default()),
             format: "jpeg".into(),
             data: jpeg,
         }
         .to_cdr();
-        self.log(channel, self.utc.utc_ns(arrival_ns), stamp, msg);
+        self.log(channel, utc.utc_ns(arrival_ns), stamp, msg);
     }
 
     fn flush_scan(&mut self) {
@@ -612,11 +632,27 @@ fn error_chain(e: &dyn std::error::Error) -> String {
 
 /// The `hydraview` metadata record: enough to recover the monotonic time of
 /// every stamp and to know the rig the recording was made with.
-fn metadata(rig: &Rig, topics: &Topics, utc: UtcMapping) -> BTreeMap<String, String> {
+fn metadata(
+    rig: &Rig,
+    topics: &Topics,
+    utc: UtcMapping,
+    clock: &ExportClock,
+) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
+    // The mapping every stamp is made with; a record written later (the
+    // switch to GPS time) replaces it for the messages after it.
     m.insert(
         "realtime_minus_monotonic_ns".to_owned(),
         utc.realtime_minus_monotonic_ns.to_string(),
+    );
+    m.insert("time_source".to_owned(), clock.in_use().name().to_owned());
+    m.insert(
+        "time_source_wanted".to_owned(),
+        clock.wanted().name().to_owned(),
+    );
+    m.insert(
+        "host_realtime_minus_monotonic_ns".to_owned(),
+        clock.host_mapping().realtime_minus_monotonic_ns.to_string(),
     );
     m.insert("namespace".to_owned(), topics.namespace.clone());
     m.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());

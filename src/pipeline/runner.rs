@@ -48,6 +48,8 @@ pub(super) struct Running {
     pub(super) replay_clock: Option<ReplayClock>,
     pub(super) lidar_counters: super::accounting::LidarSlot,
     pub(super) camera_health: Vec<super::accounting::HealthSlot>,
+    /// Time source of the exported stamps, and the GPS state.
+    pub(super) export_clock: Arc<super::gps_time::ExportClock>,
 }
 
 /// Sets everything up and starts it.
@@ -103,7 +105,8 @@ pub(super) async fn start(
     )?;
 
     let mut threads = Vec::new();
-    let ros = RosOutput::for_pipeline(&config, &stats);
+    let export_clock = super::gps_time::for_pipeline(&config);
+    let ros = RosOutput::for_pipeline(&config, &stats, &export_clock);
     let raw = ros.as_ref().and_then(RosOutput::raw_inputs);
     let dir_recorder = match &config.record {
         Some(dir) => Some(Recorder::create(dir, rig)?),
@@ -200,6 +203,8 @@ pub(super) async fn start(
         })?;
     let sectors = views.as_ref().map(|v| v.tap(&mut stream)).transpose()?;
     drop(views);
+    let position_to =
+        super::gps_time::spawn_position_thread(&config, &export_clock, stop.clone(), &mut threads)?;
     let replay_done = match capture {
         Some(capture) => {
             let done = Arc::new(AtomicBool::new(false));
@@ -209,6 +214,7 @@ pub(super) async fn start(
                 sources::spawn_pcap_sender(
                     capture,
                     local,
+                    position_to,
                     replay_start,
                     stop.clone(),
                     done.clone(),
@@ -246,6 +252,7 @@ pub(super) async fn start(
         replay_clock: clock,
         lidar_counters,
         camera_health,
+        export_clock,
     })
 }
 
@@ -398,7 +405,8 @@ impl Running {
                         "heartbeat: {:.0} packets/s, {:.1} frames/s published, latency {latency}",
                         rates.packets_hz, rates.published_hz
                     );
-                    self.emit(PipelineEvent::Heartbeat { scans: counters.published, rates, latency });
+                    let outputs = super::OutputStatus::new(&counters, self.export_clock.status(now));
+                    self.emit(PipelineEvent::Heartbeat { scans: counters.published, rates, latency, outputs });
                     last = (counters, frames, now);
                 }
             }

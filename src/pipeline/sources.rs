@@ -19,6 +19,7 @@ use camera::{
     ReplayOptions, StampConfig,
 };
 use velodyne::packet::DATA_PACKET_LEN;
+use velodyne::position::POSITION_PACKET_LEN;
 use velodyne::replay::{CaptureSpan, Pacer, Rate};
 use velodyne::scan::{Scan, ScanConfig};
 use velodyne::stream::{LidarStream, StreamConfig};
@@ -124,6 +125,14 @@ impl Capture {
     pub fn packets(&self) -> Result<CapturePackets, PipelineError> {
         CapturePackets::open(&self.path)
     }
+
+    /// Its data and position packets from the start
+    /// ([`CapturePackets::is_position`] tells them apart).
+    pub fn packets_with_position(&self) -> Result<CapturePackets, PipelineError> {
+        let mut p = CapturePackets::open(&self.path)?;
+        p.position = true;
+        Ok(p)
+    }
 }
 
 fn capture_error(path: &Path, reason: String) -> PipelineError {
@@ -138,6 +147,8 @@ pub(super) struct CapturePackets {
     stream: velodyne::pcap::PcapStream<std::fs::File>,
     path: PathBuf,
     payload: Vec<u8>,
+    /// Position packets (512 bytes) are read too.
+    position: bool,
 }
 
 impl CapturePackets {
@@ -148,6 +159,7 @@ impl CapturePackets {
             stream,
             path: path.to_path_buf(),
             payload: Vec::with_capacity(DATA_PACKET_LEN),
+            position: false,
         })
     }
 
@@ -157,7 +169,10 @@ impl CapturePackets {
         loop {
             match self.stream.next_datagram()? {
                 Err(e) => return Some(Err(capture_error(&self.path, e.to_string()))),
-                Ok(d) if d.payload.len() == DATA_PACKET_LEN => {
+                Ok(d)
+                    if d.payload.len() == DATA_PACKET_LEN
+                        || (self.position && d.payload.len() == POSITION_PACKET_LEN) =>
+                {
                     if let Some(ts) = d.ts_ns {
                         self.payload.clear();
                         self.payload.extend_from_slice(d.payload);
@@ -169,17 +184,25 @@ impl CapturePackets {
         }
     }
 
+    /// Whether the packet [`next_packet`](Self::next_packet) read is a
+    /// position packet.
+    pub fn is_position(&self) -> bool {
+        self.payload.len() == POSITION_PACKET_LEN
+    }
+
     /// The payload of the packet [`next_packet`](Self::next_packet) read.
     pub fn payload(&self) -> &[u8] {
         &self.payload
     }
 }
 
-/// Sends a capture to `to` over UDP, paced in real time from `start_ns`.
+/// Sends a capture to `to` over UDP, paced in real time from `start_ns`,
+/// and its position packets to `position_to` if given.
 /// Sets `done` when the last packet is out (or on stop).
 pub(super) fn spawn_pcap_sender(
     capture: Capture,
     to: SocketAddr,
+    position_to: Option<SocketAddr>,
     start_ns: u64,
     stop: Arc<AtomicBool>,
     done: Arc<AtomicBool>,
@@ -190,7 +213,10 @@ pub(super) fn spawn_pcap_sender(
             reason: format!("bind 127.0.0.1:0: {e}"),
         }
     })?;
-    let mut packets = capture.packets()?;
+    let mut packets = match position_to {
+        Some(_) => capture.packets_with_position()?,
+        None => capture.packets()?,
+    };
     spawn("hv-pcap-replay", move || {
         let mut pacer = Pacer::new(Some(capture.span), Rate::Scaled(1.0), start_ns);
         let mut index = 0u64;
@@ -215,6 +241,10 @@ pub(super) fn spawn_pcap_sender(
                 }
                 std::thread::sleep(Duration::from_nanos(due - now).min(Duration::from_millis(20)));
             }
+            let to = match position_to {
+                Some(p) if packets.is_position() => p,
+                _ => to,
+            };
             if let Err(e) = socket.send_to(packets.payload(), to) {
                 tracing::warn!("pcap replay: packet {index} to {to}: {e}");
             }

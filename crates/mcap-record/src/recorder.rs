@@ -321,6 +321,17 @@ impl Recording {
         self.send_blocking(Command::AddMetadata(name.to_owned(), entries));
     }
 
+    /// [`add_metadata`](Self::add_metadata) without waiting: false (and
+    /// nothing queued) when the queue is full or the writer is gone, so a
+    /// caller on a real-time path can try again later.
+    pub fn try_add_metadata(&self, name: &str, entries: BTreeMap<String, String>) -> bool {
+        !self.shared.failed.load(Ordering::Relaxed)
+            && self.tx.as_ref().is_some_and(|tx| {
+                tx.try_send(Command::AddMetadata(name.to_owned(), entries))
+                    .is_ok()
+            })
+    }
+
     fn send_blocking(&self, command: Command) {
         if let Some(tx) = &self.tx {
             // A disconnected queue means the writer is gone: nothing to do.

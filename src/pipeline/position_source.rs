@@ -1,0 +1,94 @@
+//! The position-packet receive thread: the LiDAR's port 8308 (or the
+//! loopback socket a pcap replay sends its position packets to), each
+//! packet fed with its kernel arrival time to the [`ExportClock`]'s GPS
+//! tracker. Its own socket and thread: a GPS fault never touches the data
+//! path, and a data burst never delays a position packet's arrival stamp.
+
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use velodyne::position::POSITION_PACKET_LEN;
+use velodyne::udp::Receiver;
+
+use super::gps_time::ExportClock;
+use super::PipelineError;
+
+/// Position packets are a few a second: a small buffer is plenty.
+const POSITION_RECV_BUFFER: usize = 256 * 1024;
+
+/// A bound position socket, ready to run on its thread.
+pub(super) struct PositionThread {
+    receiver: Receiver,
+    clock: Arc<ExportClock>,
+    stop: Arc<AtomicBool>,
+}
+
+impl PositionThread {
+    /// Binds `bind` (the data socket's address with the position port; or
+    /// 127.0.0.1:0 for a replay), accepting packets from `sensor` only if
+    /// given.
+    pub fn bind(
+        bind: SocketAddr,
+        sensor: Option<IpAddr>,
+        clock: Arc<ExportClock>,
+        stop: Arc<AtomicBool>,
+    ) -> Result<PositionThread, PipelineError> {
+        let receiver = Receiver::builder()
+            .bind(bind)
+            .source_filter(sensor)
+            .recv_buffer(POSITION_RECV_BUFFER)
+            .max_datagram(POSITION_PACKET_LEN + 64)
+            .batch(8)
+            .read_timeout(Some(Duration::from_millis(100)))
+            .build()
+            .map_err(|e| PipelineError::Lidar {
+                source_desc: format!("position packets UDP {bind}"),
+                reason: e.to_string(),
+            })?;
+        Ok(PositionThread {
+            receiver,
+            clock,
+            stop,
+        })
+    }
+
+    /// The loopback address a replay sends position packets to.
+    pub fn local_addr(&self) -> SocketAddr {
+        let a = self.receiver.local_addr();
+        if a.ip().is_unspecified() {
+            SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), a.port())
+        } else {
+            a
+        }
+    }
+
+    /// Receives until stopped. A bad packet is logged once per kind of
+    /// error in a row (and counted by the tracker), never fatal.
+    pub fn run(mut self) {
+        let mut last_error: Option<String> = None;
+        while !self.stop.load(Ordering::Relaxed) {
+            let batch = match self.receiver.recv_batch() {
+                Ok(b) => b,
+                Err(e) => {
+                    tracing::warn!("position packets: receive: {e}");
+                    std::thread::sleep(Duration::from_millis(100));
+                    continue;
+                }
+            };
+            for r in batch.iter() {
+                match self.clock.on_position_packet(r.payload, r.arrival_ns) {
+                    Ok(()) => last_error = None,
+                    Err(e) => {
+                        let text = e.to_string();
+                        if last_error.as_deref() != Some(&text) {
+                            tracing::warn!("position packet from {}: {text}", r.src);
+                            last_error = Some(text);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
