@@ -214,13 +214,31 @@ fn replay_over_loopback_delivers_every_packet_and_the_same_scans() {
 /// `hydraview listen` (with `extra` arguments) on a free port while the
 /// HDL-32E capture is replayed to it: its scan lines and its stderr.
 fn listen_to_the_hdl32e_capture(extra: &[&str]) -> (Vec<String>, String) {
-    // Find a free port, then hand it to `listen`.
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+    let (lines, errors) = listen_with_position(extra, false);
+    // The GPS line (no position packets here: "silent") aside.
+    let scans = lines
+        .into_iter()
+        .filter(|l| !l.starts_with("gps:"))
+        .collect();
+    (scans, errors)
+}
+
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
         .and_then(|s| s.local_addr())
         .expect("free port")
-        .port();
+        .port()
+}
+
+/// `listen` on free data and position ports while the capture is
+/// replayed to them (its position packets too if `position`).
+fn listen_with_position(extra: &[&str], position: bool) -> (Vec<String>, String) {
+    // Find free ports, then hand them to `listen`.
+    let port = free_udp_port();
+    let position_port = free_udp_port();
     let mut listen = Command::new(BIN)
         .args(["listen", "--bind", "127.0.0.1", "--port", &port.to_string()])
+        .args(["--position-port", &position_port.to_string()])
         .args(["--scans", "3", "--idle-timeout", "20"])
         .args(extra)
         .stdout(Stdio::piped())
@@ -238,16 +256,20 @@ fn listen_to_the_hdl32e_capture(extra: &[&str]) -> (Vec<String>, String) {
     let mut header = String::new();
     reader.read_line(&mut header).expect("header line");
     assert!(header.starts_with("scan  points"), "{header}");
+    let position_to = format!("127.0.0.1:{position_port}");
     let replay = Command::new(BIN)
         .arg("replay")
         .arg(capture("hdl32e_strongest.pcap"))
-        .args([
-            "--to",
-            &format!("127.0.0.1:{port}"),
-            "--rate",
-            "2",
-            "--no-position",
-        ])
+        .args(["--to", &format!("127.0.0.1:{port}"), "--rate", "2"])
+        .args(
+            if position {
+                ["--position-to", position_to.as_str()]
+            } else {
+                ["--no-position", ""]
+            }
+            .iter()
+            .filter(|a| !a.is_empty()),
+        )
         .status()
         .expect("run hydraview replay");
     assert!(replay.success());
@@ -285,4 +307,20 @@ fn listen_warns_once_when_the_packets_contradict_the_pinned_model() {
         .filter(|l| l.contains("(HDL-32E) but --model is VLP-32C"))
         .collect();
     assert_eq!(warnings.len(), 1, "{errors}");
+}
+
+/// The HDL-32E capture's position packets (PPS absent, RMC with date and
+/// time) reach `listen` over loopback UDP: its GPS line names the PPS state
+/// and the NMEA time of the capture (2012-era drive, RMC date in the file).
+#[test]
+fn listen_shows_the_pps_state_and_nmea_time_of_the_position_packets() {
+    let (lines, errors) = listen_with_position(&[], true);
+    let gps: Vec<&String> = lines.iter().filter(|l| l.starts_with("gps:")).collect();
+    assert!(
+        gps.iter()
+            .any(|l| l.starts_with("gps: PPS absent, NMEA 20")),
+        "{gps:?}\n{errors}"
+    );
+    assert!(!errors.contains("position packet"), "{errors}");
+    assert_eq!(lines.len() - gps.len(), 3, "{lines:?}");
 }

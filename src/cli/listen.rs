@@ -8,6 +8,9 @@ use velodyne::scan::ScanConfig;
 use velodyne::stream::{LidarStream, StreamConfig};
 use velodyne::udp::{monotonic_ns, Receiver, DATA_PORT};
 
+use hydraview::export::UtcMapping;
+use hydraview::pipeline::gps_time::{GpsTracker, DEFAULT_POSITION_PORT, DEFAULT_STALE_AFTER};
+
 use super::lidar_args::LidarArgs;
 
 /// Arguments of `hydraview listen`.
@@ -26,6 +29,10 @@ pub struct Args {
     /// Stop after this many scans (default: run until interrupted).
     #[arg(long)]
     pub scans: Option<u64>,
+    /// UDP port of the position packets (PPS lock, NMEA time); 0: not
+    /// opened. A line is printed whenever the GPS state changes.
+    #[arg(long, default_value_t = DEFAULT_POSITION_PORT)]
+    pub position_port: u16,
     /// Give up when no packet arrives for this many seconds (0: never).
     #[arg(long, default_value_t = 0.0)]
     pub idle_timeout: f64,
@@ -58,6 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|s| format!(", sensor {s} only"))
             .unwrap_or_default()
     );
+    let mut gps = open_position(&args)?;
     println!("scan  points  packets  lost  dup  reord  rpm     offset_ms        unc_us  kdrop  foreign  malformed");
     let mut printed = 0u64;
     let mut last_packet_ns = monotonic_ns();
@@ -65,6 +73,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut warned_malformed = false;
     let mut warned_mismatch = false;
     loop {
+        if let Some(g) = gps.as_mut() {
+            g.poll()?;
+        }
         let batch = receiver.recv_batch()?;
         let now = monotonic_ns();
         if batch.is_empty() {
@@ -130,5 +141,62 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 return Ok(());
             }
         }
+    }
+}
+
+/// The position socket of `listen` and its tracker.
+struct PositionListener {
+    receiver: Receiver,
+    tracker: GpsTracker,
+    /// The state line last printed.
+    shown: Option<String>,
+}
+
+fn open_position(args: &Args) -> anyhow::Result<Option<PositionListener>> {
+    if args.position_port == 0 {
+        return Ok(None);
+    }
+    let addr = SocketAddr::new(args.bind, args.position_port);
+    let receiver = Receiver::builder()
+        .bind(addr)
+        .source_filter(args.sensor)
+        .recv_buffer(256 * 1024)
+        .nonblocking(true)
+        .build()
+        .with_context(|| format!("listening for position packets on {addr}"))?;
+    let offset = velodyne::udp::RealtimeOffset::sample();
+    Ok(Some(PositionListener {
+        receiver,
+        tracker: GpsTracker::new(DEFAULT_STALE_AFTER, UtcMapping::new(offset.offset_ns)),
+        shown: None,
+    }))
+}
+
+impl PositionListener {
+    /// Takes what arrived and prints `gps: …` when the state changed (PPS
+    /// status or, while locked, the whole millisecond of the offset).
+    fn poll(&mut self) -> anyhow::Result<()> {
+        loop {
+            let batch = self.receiver.recv_batch()?;
+            if batch.is_empty() {
+                break;
+            }
+            for d in batch.iter() {
+                if let Err(e) = self.tracker.on_packet(d.payload, d.arrival_ns) {
+                    tracing::warn!(from = %d.src, "position packet: {e}");
+                }
+            }
+        }
+        let state = self.tracker.state(monotonic_ns());
+        let key = format!(
+            "{} {:?}",
+            state.pps_name(),
+            state.gps_minus_host_ns.map(|o| o / 1_000_000)
+        );
+        if self.shown.as_deref() != Some(key.as_str()) {
+            println!("gps: {state}");
+            self.shown = Some(key);
+        }
+        Ok(())
     }
 }

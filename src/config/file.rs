@@ -227,6 +227,7 @@ impl RecordSection {
                 ("record.rotate_mb", self.rotate_mb.is_some()),
                 ("record.raw_inputs", self.raw_inputs.is_some()),
                 ("record.rotate_s", self.rotate_s.is_some()),
+                ("record.depth", self.depth.is_some()),
             ] {
                 if set {
                     return Err(ctx.err(key, "needs record.mcap (the recording's path)"));
@@ -240,6 +241,7 @@ impl RecordSection {
         let resolved = ctx.resolve(path);
         let mut m = McapConfig::new(resolved.to_string_lossy().into_owned());
         m.raw_inputs = self.raw_inputs.unwrap_or(true);
+        m.depth = self.depth.unwrap_or(false);
         if let Some(mb) = self.rotate_mb {
             if !(mb.is_finite() && (1.0..=1_048_576.0).contains(&mb)) {
                 return Err(ctx.err(

@@ -489,6 +489,15 @@ impl<'p> FuseStage<'p> {
                 })
             })
             .collect();
+        if let Some(ros) = self.setup.ros.as_mut().filter(|r| r.wants_depth()) {
+            let layers = sample.cameras_mut()?;
+            ros.on_depth(
+                &decisions,
+                layers
+                    .iter()
+                    .map(|l| (l.width, l.height, l.depth.as_deref())),
+            );
+        }
         let subscribers = sample.send()?;
         let published_ns = monotonic_ns();
         self.setup.stats.bump(Counter::published);

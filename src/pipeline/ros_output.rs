@@ -28,7 +28,7 @@ use foxglove_live::{Channel, Server};
 use mcap_record::{Compression, Recorder, Recording};
 use ros2_msgs::hydraview_msgs::SyncStatus;
 use ros2_msgs::point_cloud::{encode_colored_cloud, encode_velodyne_cloud};
-use ros2_msgs::sensor_msgs::{CameraInfo, CompressedImage, PointCloud2};
+use ros2_msgs::sensor_msgs::{encode_depth_32fc1, CameraInfo, CompressedImage, Image, PointCloud2};
 use ros2_msgs::std_msgs::{Header, Time};
 use ros2_msgs::tf2_msgs::TFMessage;
 use ros2_msgs::velodyne_msgs::{VelodynePacket, VelodyneScan, VELODYNE_PACKET_SIZE};
@@ -58,6 +58,10 @@ pub struct McapConfig {
     /// driver records them) and every captured frame
     /// (`<ns>/<camera>/image_raw/compressed`).
     pub raw_inputs: bool,
+    /// Also record `<ns>/fused/<camera>/depth`: each fused frame's depth
+    /// layer as a 32FC1 `sensor_msgs/msg/Image` (1.2 MB a camera at
+    /// 640×480, 74 MB/s for six at 10 Hz: off unless asked for).
+    pub depth: bool,
 }
 
 impl McapConfig {
@@ -68,6 +72,7 @@ impl McapConfig {
             rotate_bytes: None,
             rotate_after: None,
             raw_inputs: true,
+            depth: false,
         }
     }
 }
@@ -100,16 +105,29 @@ struct Topic(usize);
 struct CameraTopics {
     image: Topic,
     info: Topic,
+    depth: Topic,
 }
 
-/// The table of topics: (name, type, schema), in registration order.
+/// The table of topics: (name, type, schema, recorded), in registration
+/// order. A topic not recorded is still served live when subscribed.
 struct TopicTable {
-    defs: Vec<(String, &'static str, String)>,
+    defs: Vec<(String, &'static str, String, bool)>,
 }
 
 impl TopicTable {
     fn add(&mut self, name: &str, type_name: &'static str, schema: String) -> Topic {
-        self.defs.push((name.to_owned(), type_name, schema));
+        self.add_maybe_recorded(name, type_name, schema, true)
+    }
+
+    fn add_maybe_recorded(
+        &mut self,
+        name: &str,
+        type_name: &'static str,
+        schema: String,
+        recorded: bool,
+    ) -> Topic {
+        self.defs
+            .push((name.to_owned(), type_name, schema, recorded));
         Topic(self.defs.len() - 1)
     }
 }
@@ -117,7 +135,8 @@ impl TopicTable {
 /// The recording, with its channel of every topic.
 struct McapSink {
     recording: Arc<Recording>,
-    channels: Vec<mcap_record::ChannelId>,
+    /// By topic; `None` for a topic not recorded.
+    channels: Vec<Option<mcap_record::ChannelId>>,
     reported_error: bool,
     /// The raw-input topics, if recorded.
     raw: Option<RawTopics>,
@@ -159,6 +178,7 @@ pub(super) struct RosOutput {
     velodyne: Vec<ros2_msgs::point_cloud::VelodynePoint>,
     colored: Vec<ros2_msgs::point_cloud::ColoredPoint>,
     jpeg: Vec<u8>,
+    depth: Vec<f32>,
     stats: Arc<PipelineStats>,
 }
 
@@ -205,6 +225,12 @@ impl RosOutput {
                     CompressedImage::schema(),
                 ),
                 info: table.add(&c.camera_info, CameraInfo::TYPE_NAME, CameraInfo::schema()),
+                depth: table.add_maybe_recorded(
+                    &c.fused_depth,
+                    Image::TYPE_NAME,
+                    Image::schema(),
+                    config.mcap.as_ref().is_some_and(|m| m.depth),
+                ),
             })
             .collect();
         let recorded = metadata(rig, &topics, utc, &clock);
@@ -231,6 +257,7 @@ impl RosOutput {
             velodyne: Vec::new(),
             colored: Vec::new(),
             jpeg: Vec::new(),
+            depth: Vec::new(),
             stats,
         }
     }
@@ -259,7 +286,9 @@ impl RosOutput {
         if self.mcap_failed {
             self.stats.bump(Counter::mcap_dropped);
         }
-        self.mcap.is_some()
+        self.mcap
+            .as_ref()
+            .is_some_and(|m| m.channels.get(topic.0).is_some_and(Option::is_some))
             || self.live.as_ref().is_some_and(|l| {
                 l.channels
                     .get(topic.0)
@@ -276,7 +305,7 @@ impl RosOutput {
         let Some(mcap) = self.mcap.as_mut() else {
             return;
         };
-        let Some(&channel) = mcap.channels.get(topic.0) else {
+        let Some(&Some(channel)) = mcap.channels.get(topic.0) else {
             return;
         };
         if mcap
@@ -398,6 +427,67 @@ impl RosOutput {
     }
 }
 
+impl RosOutput {
+    /// Whether some sink takes a depth image now: the fuse stage hands
+    /// the layers over ([`on_depth`](Self::on_depth)) only then.
+    pub fn wants_depth(&self) -> bool {
+        self.cameras.iter().any(|c| {
+            let t = c.depth;
+            self.mcap
+                .as_ref()
+                .is_some_and(|m| m.channels.get(t.0).is_some_and(Option::is_some))
+                || self.live.as_ref().is_some_and(|l| {
+                    l.channels
+                        .get(t.0)
+                        .is_some_and(|&ch| l.server.has_subscribers(ch))
+                })
+        })
+    }
+
+    /// Sends each camera's depth layer of a fused frame (before the frame
+    /// is published: the layers live in its shared-memory sample) as a
+    /// 32FC1 Image in the camera's optical frame, stamped like its fused
+    /// image (the chosen frame's exposure midpoint). "No point" (0 in the
+    /// layer) is NaN, the REP 118 convention for float depth. Cameras
+    /// without a chosen frame send nothing.
+    pub fn on_depth<'a>(
+        &mut self,
+        decisions: &[SyncDecision],
+        layers: impl Iterator<Item = (u32, u32, Option<&'a [f32]>)>,
+    ) {
+        for (camera, (width, height, depth)) in layers.enumerate() {
+            let (Some(depth), Some(topic)) = (depth, self.cameras.get(camera).map(|c| c.depth))
+            else {
+                continue;
+            };
+            let Some(frame) = decisions
+                .iter()
+                .find(|d| d.camera == camera)
+                .and_then(|d| d.frame)
+            else {
+                continue;
+            };
+            if !self.wanted(topic) {
+                continue;
+            }
+            let stamp = self.utc.utc_ns(frame.time_ns);
+            let name = self.names.get(camera).cloned().unwrap_or_default();
+            let mut buf = Vec::new();
+            self.depth.clear();
+            self.depth
+                .extend(depth.iter().map(|&z| if z > 0.0 { z } else { f32::NAN }));
+            encode_depth_32fc1(
+                &Header::new(stamp, name),
+                width,
+                height,
+                &self.depth,
+                &mut buf,
+            );
+            self.send(topic, stamp, buf);
+        }
+    }
+}
+
 impl Drop for RosOutput {
     fn drop(&mut self) {
         if let Some(live) = self.live.take() {
@@ -437,7 +527,7 @@ fn start_mcap(
     let channels = table
         .defs
         .iter()
-        .map(|(name, ty, schema)| rec.add_channel(name, ty, schema))
+        .map(|(name, ty, schema, recorded)| recorded.then(|| rec.add_channel(name, ty, schema)))
         .collect();
     let raw = config.raw_inputs.then(|| RawTopics {
         packets: rec.add_channel(
@@ -491,7 +581,7 @@ fn start_live(addr: SocketAddr, table: &TopicTable) -> Option<LiveSink> {
     let channels = table
         .defs
         .iter()
-        .map(|(name, ty, schema)| {
+        .map(|(name, ty, schema, _)| {
             server.add_channel(Channel::ros2(name.clone(), *ty, schema.clone()))
         })
         .collect();
