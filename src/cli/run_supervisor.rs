@@ -493,6 +493,35 @@ mod tests {
         assert!(status_of(&a).contains("10 scans"));
     }
 
+    #[test]
+    fn status_shows_recording_drops_and_the_time_source() {
+        use hydraview::pipeline::{GpsState, TimeSource, TimeStatus};
+        use velodyne::position::PpsStatus;
+        let mut v = sup(true);
+        let st = status_of(&v.on_event(&heartbeat(10), s(1.0)));
+        assert!(!st.contains("recording") && !st.contains("time"), "{st}");
+        let mut hb = heartbeat(20);
+        if let PipelineEvent::Heartbeat { outputs, .. } = &mut hb {
+            outputs.mcap_messages = 1234;
+            outputs.mcap_dropped = 56;
+            outputs.time = TimeStatus {
+                wanted: TimeSource::Gps,
+                in_use: TimeSource::Host,
+                gps: Some(GpsState {
+                    pps: Some(PpsStatus::Synchronizing),
+                    ..GpsState::default()
+                }),
+            };
+        }
+        let st = status_of(&v.on_event(&hb, s(2.0)));
+        assert!(
+            st.ends_with(
+                ", recording 1234 msgs, 56 dropped; time host (gps wanted, not locked: PPS synchronizing)"
+            ),
+            "{st}"
+        );
+    }
+
     fn published(seq: u64, latency_ns: u64, gaps: [Option<i64>; 2]) -> PipelineEvent {
         let decisions = gaps
             .iter()

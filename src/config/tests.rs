@@ -425,3 +425,39 @@ fn error_messages_name_the_file() {
         "{msg}"
     );
 }
+
+#[test]
+fn position_port_time_source_and_depth() {
+    let c = parse("rig = \"rig.toml\"").unwrap();
+    assert_eq!(c.position_port, Some(8308));
+    assert_eq!(c.ros.time_source, crate::pipeline::TimeSource::Host);
+    let c = parse(
+        "rig = \"rig.toml\"\n[lidar_input]\nposition_port = 0\n\
+         [record]\nmcap = \"/tmp/x.mcap\"\ntime_source = \"gps\"\ndepth = true",
+    )
+    .unwrap();
+    assert_eq!(c.position_port, None);
+    assert_eq!(c.ros.time_source, crate::pipeline::TimeSource::Gps);
+    assert!(c.ros.mcap.as_ref().is_some_and(|m| m.depth));
+    let c = parse("rig = \"rig.toml\"\n[lidar_input]\nposition_port = 9308").unwrap();
+    assert_eq!(c.position_port, Some(9308));
+    for (text, field, has) in [
+        (
+            "[lidar_input]\nposition_port = 70000",
+            "lidar_input.position_port",
+            "0..=65535",
+        ),
+        (
+            "[record]\ntime_source = \"ptp\"",
+            "record.time_source",
+            "\"host\" or \"gps\"",
+        ),
+        (
+            "[record]\ndepth = true",
+            "record.depth",
+            "needs record.mcap",
+        ),
+    ] {
+        assert_field(&format!("rig = \"rig.toml\"\n{text}"), field, has);
+    }
+}
