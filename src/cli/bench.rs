@@ -120,6 +120,13 @@ struct Figures {
     )>,
     cpu_pct: f64,
     cpu_sources_pct: f64,
+    /// CPU of the recording's own threads (`mcap-record` writer,
+    /// `hv-record` raw inputs); the encoding on the fuse thread is in the
+    /// whole-process figure only.
+    cpu_recorder_pct: f64,
+    /// The MCAP file's size at the end over the whole run, MB/s (0 without
+    /// `--mcap`).
+    mcap_mb_s: f64,
     window_s: f64,
     vm_hwm_mb: f64,
     vm_rss_mb: f64,
@@ -379,6 +386,14 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
     let src_cpu = t1
         .cpu_ns_named(&sources)
         .saturating_sub(t0.cpu_ns_named(&sources));
+    let recorder = ["mcap-record", "hv-record"];
+    let recorder_cpu = t1
+        .cpu_ns_named(&recorder)
+        .saturating_sub(t0.cpu_ns_named(&recorder));
+    let mcap_mb_s = args.mcap.as_ref().map_or(0.0, |p| {
+        let bytes = std::fs::metadata(p).map_or(0, |m| m.len());
+        bytes as f64 / 1e6 / (summary.elapsed_ns.max(1) as f64 / 1e9)
+    });
     let label = match args.sim {
         Some((w, h)) => format!(
             "{w}x{h}, {} cameras, generated {} s looped",
@@ -452,6 +467,8 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         stages: summary.stages.clone(),
         cpu_pct: 100.0 * c1.cpu_ns.saturating_sub(c0.cpu_ns) as f64 / wall,
         cpu_sources_pct: 100.0 * src_cpu as f64 / wall,
+        cpu_recorder_pct: 100.0 * recorder_cpu as f64 / wall,
+        mcap_mb_s,
         window_s: wall / 1e9,
         vm_hwm_mb,
         vm_rss_mb,
@@ -653,6 +670,13 @@ fn table(f: &Figures) -> String {
         format!("{:.1} %", f.cpu_pct - f.cpu_sources_pct),
         "≤ 12 %",
     );
+    if f.mcap_mb_s > 0.0 {
+        s += &row(
+            "CPU of the recorder threads (mcap-record, hv-record) / MCAP written",
+            format!("{:.1} % / {:.1} MB/s", f.cpu_recorder_pct, f.mcap_mb_s),
+            "",
+        );
+    }
     s += &row(
         if f.hwm_reset {
             "resident memory VmHWM (since the pipeline started) / VmRSS"

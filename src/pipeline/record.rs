@@ -33,15 +33,59 @@ pub enum RecordError {
     },
 }
 
+/// LiDAR datagrams handed over together: one channel send and one
+/// wake-up of the recorder thread per batch instead of per packet (754 a
+/// second for a VLP-16), the payloads in one buffer.
+pub(super) struct PacketBatch {
+    /// Where they were received (the pcap's destination address).
+    pub dst: SocketAddrV4,
+    packets: Vec<(u64, SocketAddrV4, std::ops::Range<usize>)>,
+    bytes: Vec<u8>,
+}
+
+impl PacketBatch {
+    /// Packets per batch: about a tenth of a second of a VLP-16, so the
+    /// recording lags the sensor by no more than that.
+    pub const PACKETS: usize = 64;
+
+    /// An empty batch with room for [`PACKETS`](Self::PACKETS) data packets.
+    pub fn new(dst: SocketAddrV4) -> PacketBatch {
+        PacketBatch {
+            dst,
+            packets: Vec::with_capacity(Self::PACKETS),
+            bytes: Vec::with_capacity(Self::PACKETS * velodyne::packet::DATA_PACKET_LEN),
+        }
+    }
+
+    /// Adds a datagram that arrived at `ts_ns` from `src`.
+    pub fn push(&mut self, ts_ns: u64, src: SocketAddrV4, payload: &[u8]) {
+        let start = self.bytes.len();
+        self.bytes.extend_from_slice(payload);
+        self.packets.push((ts_ns, src, start..self.bytes.len()));
+    }
+
+    /// Datagrams held.
+    pub fn len(&self) -> usize {
+        self.packets.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.packets.is_empty()
+    }
+
+    /// (arrival, source, payload) of each, in arrival order.
+    pub fn iter(&self) -> impl Iterator<Item = (u64, SocketAddrV4, &[u8])> + '_ {
+        self.packets
+            .iter()
+            .filter_map(|(t, src, r)| Some((*t, *src, self.bytes.get(r.clone())?)))
+    }
+}
+
 /// One thing to record.
 pub(super) enum RecordItem {
-    /// A LiDAR datagram.
-    Packet {
-        ts_ns: u64,
-        src: SocketAddrV4,
-        dst: SocketAddrV4,
-        payload: Vec<u8>,
-    },
+    /// LiDAR datagrams, in arrival order.
+    Packets(PacketBatch),
     /// A camera frame as captured.
     Frame {
         camera: usize,
@@ -103,16 +147,13 @@ impl Recorder {
         let (pcap_failed, frame_failed) = (&mut self.pcap_failed, &mut self.frame_failed);
         {
             match item {
-                RecordItem::Packet {
-                    ts_ns,
-                    src,
-                    dst,
-                    payload,
-                } => {
-                    if let Err(e) = self.pcap.write_udp(*ts_ns, *src, *dst, payload) {
-                        if !*pcap_failed {
-                            tracing::warn!("recording {}/lidar.pcap: {e}", self.dir.display());
-                            *pcap_failed = true;
+                RecordItem::Packets(batch) => {
+                    for (ts_ns, src, payload) in batch.iter() {
+                        if let Err(e) = self.pcap.write_udp(ts_ns, src, batch.dst, payload) {
+                            if !*pcap_failed {
+                                tracing::warn!("recording {}/lidar.pcap: {e}", self.dir.display());
+                                *pcap_failed = true;
+                            }
                         }
                     }
                 }
@@ -156,7 +197,11 @@ pub(super) fn run(
         }
         if let Some(r) = raw.as_mut() {
             match &item {
-                RecordItem::Packet { ts_ns, payload, .. } => r.packet(*ts_ns, payload),
+                RecordItem::Packets(batch) => {
+                    for (ts_ns, _, payload) in batch.iter() {
+                        r.packet(ts_ns, payload);
+                    }
+                }
                 RecordItem::Frame {
                     camera,
                     time_ns,

@@ -335,7 +335,7 @@ fn spawn_camera(
                             // Dequeued on this host, now: on the pipeline clock already.
                             arrival_ns: meta.arrival_ns,
                             meta,
-                            bytes: bytes.clone(),
+                            bytes: std::mem::take(&mut bytes),
                         });
                     }
                 }

@@ -27,7 +27,7 @@ use velodyne::udp::{monotonic_ns, Receiver};
 use velodyne::{DecoderConfig, Model};
 
 use super::channels::DropSender;
-use super::record::RecordItem;
+use super::record::{PacketBatch, RecordItem};
 use super::stats::{Counter, PipelineStats};
 use super::{CameraSource, LidarSource, PipelineError, ReplayRate};
 use crate::rig::{PixelFormat, Rig};
@@ -343,6 +343,7 @@ impl LidarThread {
         };
         let mut idle_since: Option<u64> = None;
         let mut product_watch = super::accounting::ProductWatch::default();
+        let mut recorded = PacketBatch::new(dst);
         while !self.stop.load(Ordering::Relaxed) {
             let batch = match self.receiver.recv_batch() {
                 Ok(b) => b,
@@ -353,6 +354,8 @@ impl LidarThread {
                 }
             };
             if batch.is_empty() {
+                // Idle: what is held goes to the recorder now.
+                self.send_recorded(&mut recorded);
                 let now = monotonic_ns();
                 if let Some(done) = &self.replay_done {
                     if done.load(Ordering::Relaxed) {
@@ -368,7 +371,7 @@ impl LidarThread {
             for r in batch.iter() {
                 self.stats.bump(Counter::packets);
                 self.last_packet_ns.store(r.arrival_ns, Ordering::Relaxed);
-                if let Some(rec) = &self.record {
+                if self.record.is_some() {
                     let src = match r.src {
                         SocketAddr::V4(a) => a,
                         SocketAddr::V6(_) => SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0),
@@ -376,24 +379,31 @@ impl LidarThread {
                     // Pcap times are the monotonic arrival: the same clock
                     // as the recorded camera frames, so the recording
                     // replays through this pipeline unchanged.
-                    let _ = rec.send(RecordItem::Packet {
-                        ts_ns: r.arrival_ns,
-                        src,
-                        dst,
-                        payload: r.payload.to_vec(),
-                    });
+                    recorded.push(r.arrival_ns, src, r.payload);
                 }
                 if self.stream.push(r.payload, r.arrival_ns).is_err() {
                     self.stats.bump(Counter::bad_packets);
                 }
             }
+            if recorded.len() >= PacketBatch::PACKETS {
+                self.send_recorded(&mut recorded);
+            }
             product_watch.check(&self.stream, monotonic_ns());
             self.forward_scans();
             self.publish_counters();
         }
+        self.send_recorded(&mut recorded);
         self.stream.flush();
         self.forward_scans();
         self.publish_counters();
+    }
+
+    /// Hands the packets held for the recorder over, if any.
+    fn send_recorded(&self, batch: &mut PacketBatch) {
+        if let (Some(rec), false) = (&self.record, batch.is_empty()) {
+            let full = std::mem::replace(batch, PacketBatch::new(batch.dst));
+            let _ = rec.send(RecordItem::Packets(full));
+        }
     }
 
     fn publish_counters(&mut self) {
