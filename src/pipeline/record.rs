@@ -216,3 +216,29 @@ pub(super) fn run(
         d.finish();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::net::Ipv4Addr;
+
+    #[test]
+    fn a_packet_batch_gives_back_what_it_took_in_order() {
+        let dst = SocketAddrV4::new(Ipv4Addr::LOCALHOST, 2368);
+        let src = SocketAddrV4::new(Ipv4Addr::new(192, 168, 1, 201), 2368);
+        let mut b = PacketBatch::new(dst);
+        assert!(b.is_empty());
+        b.push(10, src, &[1, 2, 3]);
+        b.push(20, src, &[]);
+        b.push(30, src, &[9; 1206]);
+        assert_eq!(b.len(), 3);
+        let got: Vec<(u64, usize, u8)> = b
+            .iter()
+            .map(|(t, s, p)| {
+                assert_eq!(s, src);
+                (t, p.len(), p.first().copied().unwrap_or(0))
+            })
+            .collect();
+        assert_eq!(got, vec![(10, 3, 1), (20, 0, 0), (30, 1206, 9)]);
+    }
+}
