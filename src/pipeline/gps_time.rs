@@ -534,7 +534,8 @@ pub(super) fn for_pipeline(config: &super::PipelineConfig) -> Arc<ExportClock> {
 /// Opens the position port (for a live sensor: the data socket's address
 /// with `position_port`; for a pcap replay: a loopback socket, whose
 /// address is returned for the sender) and starts its thread. Nothing when
-/// the port is off or the LiDAR source is not one of these.
+/// the port is off, or cannot be opened (logged: the GPS is no reason to
+/// stop the pipeline).
 pub(super) fn spawn_position_thread(
     config: &super::PipelineConfig,
     clock: &Arc<ExportClock>,
@@ -553,7 +554,16 @@ pub(super) fn spawn_position_thread(
             None,
         ),
     };
-    let thread = super::position_source::PositionThread::bind(bind, sensor, clock.clone(), stop)?;
+    // GPS time is an extra: a port that cannot be opened (taken, no
+    // permission) is logged, and the pipeline runs without it.
+    let thread =
+        match super::position_source::PositionThread::bind(bind, sensor, clock.clone(), stop) {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::error!("{e}: running without position packets (no PPS/NMEA, host time)");
+                return Ok(None);
+            }
+        };
     let local = thread.local_addr();
     threads.push((
         "hv-position",
