@@ -20,11 +20,14 @@ use super::accounting::{LidarCounters, LidarSlot};
 use super::channels::DropSender;
 use super::core::PipelineCore;
 use super::messages::{CoreOutput, FrameMsg, FuseJob, ViewJob};
-use super::record::RecordItem;
+use super::record::{PacketBatch, RecordItem};
 
 /// Longest sleep without input or deadline: bounds how late a stop or the
 /// end of a replay is seen.
 const IDLE_WAIT: Duration = Duration::from_millis(50);
+
+/// Longest a batch of packets waits for the recorder (a revolution).
+const RECORD_HOLD: Duration = Duration::from_millis(100);
 
 /// How long a replay waits for stray packets after its last one.
 const REPLAY_TAIL: Duration = Duration::from_millis(300);
@@ -92,6 +95,14 @@ impl CoreTask {
                 }
             }
         };
+        let mut recorded = PacketBatch::new(dst);
+        let mut held_since: Option<u64> = None;
+        let send_recorded = |batch: &mut PacketBatch| {
+            if let (Some(rec), false) = (&record, batch.is_empty()) {
+                let full = std::mem::replace(batch, PacketBatch::new(batch.dst));
+                let _ = rec.send(RecordItem::Packets(full));
+            }
+        };
         let mut frames_open = true;
         let mut idle_since: Option<u64> = None;
         // A socket that keeps failing is retried every 10 ms: its log says
@@ -118,7 +129,7 @@ impl CoreTask {
                         }
                         for r in batch.iter() {
                             last_packet_ns.store(r.arrival_ns, Ordering::Relaxed);
-                            if let Some(rec) = &record {
+                            if record.is_some() {
                                 // Pcap times are the monotonic arrival: the same
                                 // clock as the recorded camera frames, so the
                                 // recording replays through this pipeline unchanged.
@@ -126,12 +137,7 @@ impl CoreTask {
                                     SocketAddr::V4(a) => a,
                                     SocketAddr::V6(_) => SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0),
                                 };
-                                let _ = rec.send(RecordItem::Packet {
-                                    ts_ns: r.arrival_ns,
-                                    src,
-                                    dst,
-                                    payload: r.payload.to_vec(),
-                                });
+                                recorded.push(r.arrival_ns, src, r.payload);
                             }
                             core.on_packet(r.payload, r.arrival_ns);
                         }
@@ -154,6 +160,17 @@ impl CoreTask {
                 _ = tokio::time::sleep(wait) => {}
             }
             let now = monotonic_ns();
+            // The recorder gets packets a batch at a time (one channel send
+            // and wake-up per batch); a batch is never held past
+            // RECORD_HOLD, so a quiet sensor's last packets are written too.
+            if recorded.is_empty() {
+                held_since = None;
+            } else if recorded.len() >= PacketBatch::PACKETS
+                || now - *held_since.get_or_insert(now) >= RECORD_HOLD.as_nanos() as u64
+            {
+                send_recorded(&mut recorded);
+                held_since = None;
+            }
             if packets {
                 idle_since = None;
                 let mut c = core.lidar_counters();
@@ -170,6 +187,7 @@ impl CoreTask {
             core.handle_timeout(now);
             send(&mut core);
         }
+        send_recorded(&mut recorded);
         // Frames already queued may settle what is pending.
         while let Ok(f) = frames.try_recv() {
             core.on_frame(f.camera, f.stamp);

@@ -79,6 +79,11 @@ impl DdsSink {
         }
     }
 
+    /// Whether table topic `topic` is published over DDS.
+    pub fn takes(&self, topic: usize) -> bool {
+        self.topics.get(topic).is_some()
+    }
+
     /// Offers table topic `topic`'s message; `keep` returns the bytes for
     /// the next sink (a copy goes to DDS), otherwise they are moved.
     pub fn send(

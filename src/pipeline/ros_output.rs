@@ -28,7 +28,7 @@ use foxglove_live::{Channel, Server};
 use mcap_record::{Compression, Recorder, Recording};
 use ros2_msgs::hydraview_msgs::SyncStatus;
 use ros2_msgs::point_cloud::{encode_colored_cloud, encode_velodyne_cloud};
-use ros2_msgs::sensor_msgs::{CameraInfo, CompressedImage, PointCloud2};
+use ros2_msgs::sensor_msgs::{encode_depth_32fc1, CameraInfo, CompressedImage, Image, PointCloud2};
 use ros2_msgs::std_msgs::{Header, Time};
 use ros2_msgs::tf2_msgs::TFMessage;
 use ros2_msgs::velodyne_msgs::{VelodynePacket, VelodyneScan, VELODYNE_PACKET_SIZE};
@@ -36,6 +36,7 @@ use ros2_msgs::{CdrEncode, RosMessage};
 use velodyne::scan::Scan;
 
 use super::cameras::CameraCtx;
+use super::gps_time::ExportClock;
 use super::ros_dds::{DdsSink, Ros2Config};
 use super::stats::{Counter, PipelineStats};
 use crate::export::{self, Topics, UtcMapping, LIDAR_FRAME};
@@ -58,6 +59,10 @@ pub struct McapConfig {
     /// driver records them) and every captured frame
     /// (`<ns>/<camera>/image_raw/compressed`).
     pub raw_inputs: bool,
+    /// Also record `<ns>/fused/<camera>/depth`: each fused frame's depth
+    /// layer as a 32FC1 `sensor_msgs/msg/Image` (1.2 MB a camera at
+    /// 640×480, 74 MB/s for six at 10 Hz: off unless asked for).
+    pub depth: bool,
 }
 
 impl McapConfig {
@@ -68,6 +73,7 @@ impl McapConfig {
             rotate_bytes: None,
             rotate_after: None,
             raw_inputs: true,
+            depth: false,
         }
     }
 }
@@ -84,6 +90,8 @@ pub struct RosOutputConfig {
     pub foxglove: Option<SocketAddr>,
     /// Publish on ROS 2 over DDS.
     pub ros2: Option<Ros2Config>,
+    /// Where the UTC stamps come from (`[record] time_source`).
+    pub time_source: super::TimeSource,
 }
 
 impl RosOutputConfig {
@@ -100,16 +108,29 @@ struct Topic(usize);
 struct CameraTopics {
     image: Topic,
     info: Topic,
+    depth: Topic,
 }
 
-/// The table of topics: (name, type, schema), in registration order.
+/// The table of topics: (name, type, schema, recorded), in registration
+/// order. A topic not recorded is still served live when subscribed.
 struct TopicTable {
-    defs: Vec<(String, &'static str, String)>,
+    defs: Vec<(String, &'static str, String, bool)>,
 }
 
 impl TopicTable {
     fn add(&mut self, name: &str, type_name: &'static str, schema: String) -> Topic {
-        self.defs.push((name.to_owned(), type_name, schema));
+        self.add_maybe_recorded(name, type_name, schema, true)
+    }
+
+    fn add_maybe_recorded(
+        &mut self,
+        name: &str,
+        type_name: &'static str,
+        schema: String,
+        recorded: bool,
+    ) -> Topic {
+        self.defs
+            .push((name.to_owned(), type_name, schema, recorded));
         Topic(self.defs.len() - 1)
     }
 }
@@ -117,7 +138,8 @@ impl TopicTable {
 /// The recording, with its channel of every topic.
 struct McapSink {
     recording: Arc<Recording>,
-    channels: Vec<mcap_record::ChannelId>,
+    /// By topic; `None` for a topic not recorded.
+    channels: Vec<Option<mcap_record::ChannelId>>,
     reported_error: bool,
     /// The raw-input topics, if recorded.
     raw: Option<RawTopics>,
@@ -148,6 +170,9 @@ pub(super) struct RosOutput {
     /// of its messages (what a subscriber's latency is measured from).
     frame_end_utc_ns: u64,
     utc: UtcMapping,
+    /// The mapping `utc` is refreshed from (host, or GPS once locked).
+    clock: Arc<ExportClock>,
+    time: super::gps_time::RecordedTime,
     rig: Rig,
     names: Vec<String>,
     points: Topic,
@@ -160,6 +185,7 @@ pub(super) struct RosOutput {
     velodyne: Vec<ros2_msgs::point_cloud::VelodynePoint>,
     colored: Vec<ros2_msgs::point_cloud::ColoredPoint>,
     jpeg: Vec<u8>,
+    depth: Vec<f32>,
     stats: Arc<PipelineStats>,
 }
 
@@ -171,11 +197,12 @@ impl RosOutput {
     pub fn for_pipeline(
         config: &super::PipelineConfig,
         stats: &Arc<PipelineStats>,
+        clock: &Arc<ExportClock>,
     ) -> Option<RosOutput> {
         config
             .ros
             .any()
-            .then(|| RosOutput::start(&config.ros, &config.rig, measure_utc(), stats.clone()))
+            .then(|| RosOutput::start(&config.ros, &config.rig, clock.clone(), stats.clone()))
     }
 
     /// Starts the configured sinks. One that cannot start is logged and
@@ -183,9 +210,10 @@ impl RosOutput {
     pub fn start(
         config: &RosOutputConfig,
         rig: &Rig,
-        utc: UtcMapping,
+        clock: Arc<ExportClock>,
         stats: Arc<PipelineStats>,
     ) -> RosOutput {
+        let utc = clock.mapping();
         let topics = Topics::new(&config.namespace, rig);
         let mut table = TopicTable { defs: Vec::new() };
         let cloud_schema = PointCloud2::schema();
@@ -204,17 +232,32 @@ impl RosOutput {
                     CompressedImage::schema(),
                 ),
                 info: table.add(&c.camera_info, CameraInfo::TYPE_NAME, CameraInfo::schema()),
+                depth: table.add_maybe_recorded(
+                    &c.fused_depth,
+                    Image::TYPE_NAME,
+                    Image::schema(),
+                    config.mcap.as_ref().is_some_and(|m| m.depth),
+                ),
             })
             .collect();
+        let recorded = metadata(rig, &topics, utc, &clock);
         let mcap = config
             .mcap
             .as_ref()
-            .and_then(|m| start_mcap(m, &table, &topics, metadata(rig, &topics, utc)));
+            .and_then(|m| start_mcap(m, &table, &topics, recorded.clone()));
         let live = config.foxglove.and_then(|addr| start_live(addr, &table));
-        let dds = config
-            .ros2
-            .as_ref()
-            .and_then(|c| DdsSink::start(c, table.defs.iter().map(|(n, t, _)| (n.as_str(), *t))));
+        let dds = config.ros2.as_ref().and_then(|c| {
+            // Depth images are not offered over DDS: 6 × 32FC1 a scan
+            // would be thousands of RTPS fragments (docs/ros2.md).
+            DdsSink::start(
+                c,
+                table
+                    .defs
+                    .iter()
+                    .filter(|(n, ..)| !n.ends_with("/depth"))
+                    .map(|(n, t, ..)| (n.as_str(), *t)),
+            )
+        });
         RosOutput {
             mcap_failed: config.mcap.is_some() && mcap.is_none(),
             mcap,
@@ -222,6 +265,8 @@ impl RosOutput {
             dds,
             frame_end_utc_ns: 0,
             utc,
+            time: super::gps_time::RecordedTime::new(recorded),
+            clock,
             rig: rig.clone(),
             names: rig.cameras.iter().map(|c| c.name.clone()).collect(),
             points,
@@ -233,6 +278,7 @@ impl RosOutput {
             velodyne: Vec::new(),
             colored: Vec::new(),
             jpeg: Vec::new(),
+            depth: Vec::new(),
             stats,
         }
     }
@@ -247,6 +293,7 @@ impl RosOutput {
             topics,
             names: self.names.clone(),
             utc: self.utc,
+            clock: self.clock.clone(),
             stats: self.stats.clone(),
             scan: Vec::new(),
             last_azimuth: None,
@@ -260,8 +307,10 @@ impl RosOutput {
         if self.mcap_failed {
             self.stats.bump(Counter::mcap_dropped);
         }
-        self.mcap.is_some()
-            || self.dds.is_some()
+        self.mcap
+            .as_ref()
+            .is_some_and(|m| m.channels.get(topic.0).is_some_and(Option::is_some))
+            || self.dds.as_ref().is_some_and(|d| d.takes(topic.0))
             || self.live.as_ref().is_some_and(|l| {
                 l.channels
                     .get(topic.0)
@@ -288,7 +337,7 @@ impl RosOutput {
         let Some(mcap) = self.mcap.as_mut() else {
             return;
         };
-        let Some(&channel) = mcap.channels.get(topic.0) else {
+        let Some(&Some(channel)) = mcap.channels.get(topic.0) else {
             return;
         };
         if mcap
@@ -320,6 +369,8 @@ impl RosOutput {
         clouds: impl Iterator<Item = &'a [ColoredPoint]>,
         cameras: &[CameraCtx],
     ) {
+        let recording = self.mcap.as_ref().map(|m| m.recording.as_ref());
+        self.utc = self.time.update(&self.clock, recording, scan.end_ns);
         let scan_utc = self.utc.utc_ns(scan.start_ns);
         self.frame_end_utc_ns = self.utc.utc_ns(scan.end_ns);
         if self
@@ -409,6 +460,67 @@ impl RosOutput {
     }
 }
 
+impl RosOutput {
+    /// Whether some sink takes a depth image now: the fuse stage hands
+    /// the layers over ([`on_depth`](Self::on_depth)) only then.
+    pub fn wants_depth(&self) -> bool {
+        self.cameras.iter().any(|c| {
+            let t = c.depth;
+            self.mcap
+                .as_ref()
+                .is_some_and(|m| m.channels.get(t.0).is_some_and(Option::is_some))
+                || self.live.as_ref().is_some_and(|l| {
+                    l.channels
+                        .get(t.0)
+                        .is_some_and(|&ch| l.server.has_subscribers(ch))
+                })
+        })
+    }
+
+    /// Sends each camera's depth layer of a fused frame (before the frame
+    /// is published: the layers live in its shared-memory sample) as a
+    /// 32FC1 Image in the camera's optical frame, stamped like its fused
+    /// image (the chosen frame's exposure midpoint). "No point" (0 in the
+    /// layer) is NaN, the REP 118 convention for float depth. Cameras
+    /// without a chosen frame send nothing.
+    pub fn on_depth<'a>(
+        &mut self,
+        decisions: &[SyncDecision],
+        layers: impl Iterator<Item = (u32, u32, Option<&'a [f32]>)>,
+    ) {
+        for (camera, (width, height, depth)) in layers.enumerate() {
+            let (Some(depth), Some(topic)) = (depth, self.cameras.get(camera).map(|c| c.depth))
+            else {
+                continue;
+            };
+            let Some(frame) = decisions
+                .iter()
+                .find(|d| d.camera == camera)
+                .and_then(|d| d.frame)
+            else {
+                continue;
+            };
+            if !self.wanted(topic) {
+                continue;
+            }
+            let stamp = self.utc.utc_ns(frame.time_ns);
+            let name = self.names.get(camera).cloned().unwrap_or_default();
+            let mut buf = Vec::new();
+            self.depth.clear();
+            self.depth
+                .extend(depth.iter().map(|&z| if z > 0.0 { z } else { f32::NAN }));
+            encode_depth_32fc1(
+                &Header::new(stamp, name),
+                width,
+                height,
+                &self.depth,
+                &mut buf,
+            );
+            self.send(topic, stamp, buf);
+        }
+    }
+}
+
 impl Drop for RosOutput {
     fn drop(&mut self) {
         if let Some(live) = self.live.take() {
@@ -449,7 +561,7 @@ fn start_mcap(
     let channels = table
         .defs
         .iter()
-        .map(|(name, ty, schema)| rec.add_channel(name, ty, schema))
+        .map(|(name, ty, schema, recorded)| recorded.then(|| rec.add_channel(name, ty, schema)))
         .collect();
     let raw = config.raw_inputs.then(|| RawTopics {
         packets: rec.add_channel(
@@ -503,7 +615,7 @@ fn start_live(addr: SocketAddr, table: &TopicTable) -> Option<LiveSink> {
     let channels = table
         .defs
         .iter()
-        .map(|(name, ty, schema)| {
+        .map(|(name, ty, schema, _)| {
             server.add_channel(Channel::ros2(name.clone(), *ty, schema.clone()))
         })
         .collect();
@@ -538,6 +650,10 @@ pub(super) struct RawInputs {
     topics: RawTopics,
     names: Vec<String>,
     utc: UtcMapping,
+    /// Where `utc` is refreshed from: the fuse stage may switch it to GPS
+    /// (after recording the new mapping); the revolution in flight then
+    /// keeps the mapping it started with.
+    clock: Arc<ExportClock>,
     stats: Arc<PipelineStats>,
     /// The revolution so far: arrival (monotonic ns) and packet.
     scan: Vec<(u64, [u8; VELODYNE_PACKET_SIZE])>,
@@ -569,6 +685,7 @@ impl RawInputs {
             .is_some_and(|last| u32::from(azimuth) + 18_000 < u32::from(last));
         if wrapped || self.scan.len() >= MAX_SCAN_PACKETS {
             self.flush_scan();
+            self.utc = self.clock.mapping();
         }
         self.last_azimuth = Some(azimuth);
         self.scan.push((arrival_ns, data));
@@ -580,14 +697,15 @@ impl RawInputs {
         let Some(&channel) = self.topics.images.get(camera) else {
             return;
         };
-        let stamp = self.utc.utc_ns(time_ns);
+        let utc = self.clock.mapping();
+        let stamp = utc.utc_ns(time_ns);
         let msg = CompressedImage {
             header: Header::new(stamp, self.names.get(camera).cloned().unwrap_or_default()),
             format: "jpeg".into(),
             data: jpeg,
         }
         .to_cdr();
-        self.log(channel, self.utc.utc_ns(arrival_ns), stamp, msg);
+        self.log(channel, utc.utc_ns(arrival_ns), stamp, msg);
     }
 
     fn flush_scan(&mut self) {
@@ -638,11 +756,27 @@ pub(super) fn error_chain(e: &dyn std::error::Error) -> String {
 
 /// The `hydraview` metadata record: enough to recover the monotonic time of
 /// every stamp and to know the rig the recording was made with.
-fn metadata(rig: &Rig, topics: &Topics, utc: UtcMapping) -> BTreeMap<String, String> {
+fn metadata(
+    rig: &Rig,
+    topics: &Topics,
+    utc: UtcMapping,
+    clock: &ExportClock,
+) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
+    // The mapping every stamp is made with; a record written later (the
+    // switch to GPS time) replaces it for the messages after it.
     m.insert(
         "realtime_minus_monotonic_ns".to_owned(),
         utc.realtime_minus_monotonic_ns.to_string(),
+    );
+    m.insert("time_source".to_owned(), clock.in_use().name().to_owned());
+    m.insert(
+        "time_source_wanted".to_owned(),
+        clock.wanted().name().to_owned(),
+    );
+    m.insert(
+        "host_realtime_minus_monotonic_ns".to_owned(),
+        clock.host_mapping().realtime_minus_monotonic_ns.to_string(),
     );
     m.insert("namespace".to_owned(), topics.namespace.clone());
     m.insert("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
