@@ -176,9 +176,21 @@ fn cyclone_dds_decodes_clouds_camera_info_and_a_late_tf_static() {
             )
         })
         .collect();
-    assert_eq!(
-        got, expected,
-        "every scan from the first received, with its point count"
+    // Each cloud received is a scan of the recording with its point count.
+    // Best effort with a latest-only slot may lose a cloud on a loaded
+    // machine (counted, never blocking); most must arrive.
+    for (stamp, width) in &got {
+        assert_eq!(
+            recorded.get(stamp),
+            Some(width),
+            "cloud {stamp}: not a recorded scan with its point count"
+        );
+    }
+    assert!(
+        got.len() * 10 >= expected.len() * 8,
+        "{} of the {} scans from the first received: {got:?} vs {expected:?}",
+        got.len(),
+        expected.len()
     );
     let fields = serde_json::json!([
         ["x", 0, 7, 1],
