@@ -23,10 +23,11 @@ use velodyne::udp::monotonic_ns;
 
 use super::accounting::LidarSlot;
 use super::core::PipelineCore;
+use super::fuse_stage::open_transport;
 use super::fuse_stage::{FuseSetup, FuseStage};
 use super::outputs::Outputs;
 use super::ros_output::{RawInputs, RosOutput};
-use super::runner::{open_transport, Running};
+use super::running::Running;
 use super::sources::{self, ReplayClock};
 use super::stats::{Counter, PipelineStats};
 use super::view_output::ViewOutput;
@@ -131,7 +132,7 @@ pub(super) fn start(
     // Position packets are not replayed fast: stamps from the host clock.
     let export_clock = Arc::new(super::gps_time::ExportClock::new(
         config.ros.time_source,
-        super::ros_output::measure_utc(),
+        super::gps_time::measure_utc(),
         None,
     ));
     let ros = RosOutput::for_pipeline(&config, &stats, &export_clock);

@@ -30,11 +30,12 @@ use super::ros_output::RosOutput;
 
 use super::ratelimit::{held_note, RateLimit, LOG_INTERVAL_NS};
 use super::stats::{Counter, PipelineStats, Stage};
-use super::{EventSender, PipelineEvent, PublishedFrame};
+use super::{EventSender, PipelineConfig, PipelineError, PipelineEvent, PublishedFrame};
 use crate::fusion::{
     fuse_camera_indexed, CameraLayersMut, CloudOut, ColoredPoint, DepthClear, FuseOptions,
     SectorIndex,
 };
+use crate::fusion::{FusedLayout, LayerKind};
 use crate::sync::{SyncDecision, SyncStatus};
 use crate::transport::{FusedPublisher, FusedSample, PointsPublisher, TransportError};
 
@@ -655,6 +656,41 @@ fn camera_work(
             (camera, CameraOutcome::DecodeFailed(format!("fusion: {e}")))
         }
     }
+}
+
+/// The fused layout of `config`'s rig and its fused and points publishers.
+pub(super) fn open_transport(
+    config: &PipelineConfig,
+) -> Result<(FusedLayout, FusePublishers), PipelineError> {
+    let rig = &config.rig;
+    let sizes: Vec<(u32, u32)> = rig.cameras.iter().map(|c| (c.width, c.height)).collect();
+    let layout = FusedLayout::new(&sizes, &LayerKind::ALL)
+        .map_err(|e| PipelineError::config_caused("rig.camera", "fused layout", e))?;
+    let node = format!("hydraview-{}", std::process::id());
+    let models: Vec<_> = rig
+        .cameras
+        .iter()
+        .map(crate::rectify::published_model)
+        .collect();
+    let fused = FusedPublisher::builder()
+        .prefix(&config.prefix)
+        .cameras(&layout)
+        .camera_models(&models)
+        .qos(config.fused_qos)
+        .node_name(&format!("{node}-fused"))
+        .create()?;
+    let points = if config.publish_points {
+        Some(
+            PointsPublisher::builder()
+                .prefix(&config.prefix)
+                .qos(config.points_qos)
+                .node_name(&format!("{node}-points"))
+                .create()?,
+        )
+    } else {
+        None
+    };
+    Ok((layout, FusePublishers { fused, points }))
 }
 
 #[cfg(test)]

@@ -524,57 +524,35 @@ fn gps_metadata(state: Option<&GpsState>, now_ns: u64) -> BTreeMap<String, Strin
 /// The export clock of a pipeline: the host mapping measured now, and a
 /// GPS tracker when the position port is open.
 pub(super) fn for_pipeline(config: &super::PipelineConfig) -> Arc<ExportClock> {
-    let host = super::ros_output::measure_utc();
+    let host = measure_utc();
     let tracker = config
         .position_port
         .map(|_| GpsTracker::new(DEFAULT_STALE_AFTER, host));
     Arc::new(ExportClock::new(config.ros.time_source, host, tracker))
 }
 
-/// Opens the position port (for a live sensor: the data socket's address
-/// with `position_port`; for a pcap replay: a loopback socket, whose
-/// address is returned for the sender) and starts its thread. Nothing when
-/// the port is off, or cannot be opened (logged: the GPS is no reason to
-/// stop the pipeline).
-pub(super) fn spawn_position_thread(
-    config: &super::PipelineConfig,
-    clock: &Arc<ExportClock>,
-    stop: Arc<std::sync::atomic::AtomicBool>,
-    threads: &mut Vec<(&'static str, std::thread::JoinHandle<()>)>,
-) -> Result<Option<std::net::SocketAddr>, super::PipelineError> {
-    let Some(port) = config.position_port else {
-        return Ok(None);
-    };
-    let (bind, sensor) = match &config.lidar {
-        super::LidarSource::Udp { bind, sensor } => {
-            (std::net::SocketAddr::new(bind.ip(), port), *sensor)
-        }
-        super::LidarSource::Pcap { .. } => (
-            std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, 0)),
-            None,
-        ),
-    };
-    // GPS time is an extra: a port that cannot be opened (taken, no
-    // permission) is logged, and the pipeline runs without it.
-    let thread =
-        match super::position_source::PositionThread::bind(bind, sensor, clock.clone(), stop) {
-            Ok(t) => t,
-            Err(e) => {
-                tracing::error!("{e}: running without position packets (no PPS/NMEA, host time)");
-                return Ok(None);
-            }
-        };
-    let local = thread.local_addr();
-    threads.push((
-        "hv-position",
-        super::sources::spawn("hv-position", move || thread.run())?,
-    ));
-    Ok(matches!(config.lidar, super::LidarSource::Pcap { .. }).then_some(local))
-}
-
 fn lock(t: &Mutex<GpsTracker>) -> std::sync::MutexGuard<'_, GpsTracker> {
     // The tracker holds no invariant a panicking holder could break.
     t.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// `CLOCK_REALTIME − CLOCK_MONOTONIC` now: both clocks read back to back,
+/// the pair with the shortest monotonic gap of a few tries.
+pub(super) fn measure_utc() -> crate::export::UtcMapping {
+    let mut best: Option<(u64, i64)> = None;
+    for _ in 0..5 {
+        let m0 = velodyne::udp::monotonic_ns();
+        let real = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i64);
+        let m1 = velodyne::udp::monotonic_ns();
+        let gap = m1.saturating_sub(m0);
+        let offset = real - (m0 / 2 + m1 / 2) as i64;
+        if best.is_none_or(|(g, _)| gap < g) {
+            best = Some((gap, offset));
+        }
+    }
+    crate::export::UtcMapping::new(best.map_or(0, |(_, o)| o))
 }
 
 #[cfg(test)]

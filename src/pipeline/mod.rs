@@ -54,6 +54,7 @@ mod record;
 mod ros_dds;
 mod ros_output;
 mod runner;
+mod running;
 mod sources;
 pub mod stats;
 mod view_output;
@@ -447,4 +448,16 @@ pub fn run_blocking(
         };
         run(config, shutdown, events).await
     })
+}
+
+/// `error: cause: cause…`, the whole source chain on one log line.
+pub(crate) fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(cause) = next {
+        s.push_str(": ");
+        s.push_str(&cause.to_string());
+        next = cause.source();
+    }
+    s
 }

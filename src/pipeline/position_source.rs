@@ -93,3 +93,43 @@ impl PositionThread {
         }
     }
 }
+
+/// Opens the position port (for a live sensor: the data socket's address
+/// with `position_port`; for a pcap replay: a loopback socket, whose
+/// address is returned for the sender) and starts its thread. Nothing when
+/// the port is off, or cannot be opened (logged: the GPS is no reason to
+/// stop the pipeline).
+pub(super) fn spawn_position_thread(
+    config: &super::PipelineConfig,
+    clock: &Arc<ExportClock>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    threads: &mut Vec<(&'static str, std::thread::JoinHandle<()>)>,
+) -> Result<Option<std::net::SocketAddr>, super::PipelineError> {
+    let Some(port) = config.position_port else {
+        return Ok(None);
+    };
+    let (bind, sensor) = match &config.lidar {
+        super::LidarSource::Udp { bind, sensor } => {
+            (std::net::SocketAddr::new(bind.ip(), port), *sensor)
+        }
+        super::LidarSource::Pcap { .. } => (
+            std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, 0)),
+            None,
+        ),
+    };
+    // GPS time is an extra: a port that cannot be opened (taken, no
+    // permission) is logged, and the pipeline runs without it.
+    let thread = match PositionThread::bind(bind, sensor, clock.clone(), stop) {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::error!("{e}: running without position packets (no PPS/NMEA, host time)");
+            return Ok(None);
+        }
+    };
+    let local = thread.local_addr();
+    threads.push((
+        "hv-position",
+        super::sources::spawn("hv-position", move || thread.run())?,
+    ));
+    Ok(matches!(config.lidar, super::LidarSource::Pcap { .. }).then_some(local))
+}

@@ -72,7 +72,7 @@ impl DdsSink {
             Err(e) => {
                 tracing::error!(
                     "ROS 2 output: {}: not publishing on DDS; the pipeline goes on",
-                    super::ros_output::error_chain(&e)
+                    super::error_chain(&e)
                 );
                 None
             }

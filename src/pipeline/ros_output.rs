@@ -593,7 +593,7 @@ fn start_mcap(
             tracing::error!(
                 "MCAP recording {}: {}: not recording; publishing goes on",
                 config.path,
-                error_chain(&e)
+                super::error_chain(&e)
             );
             None
         }
@@ -606,7 +606,7 @@ fn start_live(addr: SocketAddr, table: &TopicTable) -> Option<LiveSink> {
         Err(e) => {
             tracing::error!(
                 "Foxglove live server: {}: not serving; publishing goes on",
-                error_chain(&e)
+                super::error_chain(&e)
             );
             return None;
         }
@@ -742,18 +742,6 @@ impl Drop for RawInputs {
     }
 }
 
-/// `error: cause: cause…`, the whole source chain on one log line.
-pub(super) fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut next = e.source();
-    while let Some(cause) = next {
-        s.push_str(": ");
-        s.push_str(&cause.to_string());
-        next = cause.source();
-    }
-    s
-}
-
 /// The `hydraview` metadata record: enough to recover the monotonic time of
 /// every stamp and to know the rig the recording was made with.
 fn metadata(
@@ -789,23 +777,4 @@ fn host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|s| s.trim().to_owned())
         .unwrap_or_default()
-}
-
-/// `CLOCK_REALTIME − CLOCK_MONOTONIC` now: both clocks read back to back,
-/// the pair with the shortest monotonic gap of a few tries.
-pub(super) fn measure_utc() -> UtcMapping {
-    let mut best: Option<(u64, i64)> = None;
-    for _ in 0..5 {
-        let m0 = velodyne::udp::monotonic_ns();
-        let real = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as i64);
-        let m1 = velodyne::udp::monotonic_ns();
-        let gap = m1.saturating_sub(m0);
-        let offset = real - (m0 / 2 + m1 / 2) as i64;
-        if best.is_none_or(|(g, _)| gap < g) {
-            best = Some((gap, offset));
-        }
-    }
-    UtcMapping::new(best.map_or(0, |(_, o)| o))
 }

@@ -1,13 +1,11 @@
-//! Starting and stopping the pipeline's threads and tasks, and the
-//! heartbeat. Shutdown is drop-based: the LiDAR thread ends on stop (or at
-//! the end of a replay) and drops the scan sender; the sync thread then
-//! drains and drops the job sender; the fuse thread (the view thread when
-//! the views stream) ends last and signals `done`.
+//! The real-time shell's set-up: the transport, the LiDAR receiver (and a
+//! replay's sender), the camera tasks, the output thread and the core task
+//! on its `hv-core` thread; an as-fast-as-possible replay is handed to
+//! `fast.rs`. What runs is then a [`Running`].
 
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64};
 use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::Duration;
 
 use camera::CameraTask;
@@ -15,45 +13,22 @@ use velodyne::udp::monotonic_ns;
 
 use super::channels::{bounded, DropSender, Overflow};
 use super::core::PipelineCore;
-use super::fuse_stage::{FusePublishers, FuseSetup, FuseStage};
+use super::fuse_stage::{open_transport, FuseSetup, FuseStage};
 use super::messages::FrameMsg;
 use super::outputs::Outputs;
 use super::realtime::CoreTask;
 use super::record::{RecordItem, Recorder};
 use super::ros_output::RosOutput;
+use super::running::Running;
 use super::sources::{self, CameraInput, CameraOpener, ReplayClock};
-use super::stats::{Counter, PipelineStats, Stage};
+use super::stats::{Counter, PipelineStats};
 use super::view_output::ViewOutput;
-use super::{
-    EventSender, LidarSource, PipelineConfig, PipelineError, PipelineEvent, Rates, ReplayRate,
-    Summary,
-};
-use crate::fusion::{FusedLayout, LayerKind};
+use super::{EventSender, LidarSource, PipelineConfig, PipelineError, ReplayRate};
 use crate::sync::FrameStamp;
-use crate::transport::{FusedPublisher, PointsPublisher};
 
 /// Time between setting up and the first replayed packet: room for the
 /// camera tasks and the subscribers to be ready.
 const REPLAY_LEAD: Duration = Duration::from_millis(300);
-
-/// A started pipeline.
-pub(super) struct Running {
-    pub(super) threads: Vec<(&'static str, JoinHandle<()>)>,
-    pub(super) camera_tasks: Vec<tokio::task::JoinHandle<()>>,
-    pub(super) camera_stop: tokio::sync::watch::Sender<bool>,
-    pub(super) done: tokio::sync::oneshot::Receiver<()>,
-    pub(super) stats: Arc<PipelineStats>,
-    pub(super) events: Option<EventSender>,
-    pub(super) heartbeat: Duration,
-    pub(super) last_packet_ns: Arc<AtomicU64>,
-    pub(super) shared_memory_bytes: u64,
-    pub(super) started_ns: u64,
-    pub(super) replay_clock: Option<ReplayClock>,
-    pub(super) lidar_counters: super::accounting::LidarSlot,
-    pub(super) camera_health: Vec<super::accounting::HealthSlot>,
-    /// Time source of the exported stamps, and the GPS state.
-    pub(super) export_clock: Arc<super::gps_time::ExportClock>,
-}
 
 /// Sets everything up and starts it.
 pub(super) async fn start(
@@ -188,8 +163,12 @@ pub(super) async fn start(
     let last_packet_ns = Arc::new(AtomicU64::new(0));
     let lidar_counters = super::accounting::LidarSlot::default();
     let core = PipelineCore::new(&config, stats.clone())?;
-    let position_to =
-        super::gps_time::spawn_position_thread(&config, &export_clock, stop.clone(), &mut threads)?;
+    let position_to = super::position_source::spawn_position_thread(
+        &config,
+        &export_clock,
+        stop.clone(),
+        &mut threads,
+    )?;
     let replay_done = match capture {
         Some(capture) => {
             let done = Arc::new(AtomicBool::new(false));
@@ -358,144 +337,4 @@ fn spawn_camera(
         tracing::debug!("camera {name}: forwarder ends");
     });
     (vec![capture, forward], slot)
-}
-
-impl Running {
-    /// Heartbeats until `shutdown` resolves or the pipeline ends by itself,
-    /// then stops everything and sums up.
-    pub async fn wait(
-        mut self,
-        shutdown: impl std::future::Future<Output = ()>,
-        stop: Arc<AtomicBool>,
-    ) -> Result<Summary, PipelineError> {
-        tokio::pin!(shutdown);
-        let mut tick = tokio::time::interval(self.heartbeat);
-        tick.tick().await;
-        let mut last = (
-            self.stats.counters(),
-            self.stats.camera_frames(),
-            monotonic_ns(),
-        );
-        let mut streaming: Option<(bool, Vec<bool>)> = None;
-        loop {
-            tokio::select! {
-                _ = &mut shutdown => break,
-                _ = &mut self.done => break,
-                _ = tick.tick() => {
-                    let now = monotonic_ns();
-                    let counters = self.stats.counters();
-                    let frames = self.stats.camera_frames();
-                    let dt = (now - last.2).max(1) as f64 / 1e9;
-                    let rates = Rates {
-                        packets_hz: (counters.packets - last.0.packets) as f64 / dt,
-                        published_hz: (counters.published - last.0.published) as f64 / dt,
-                        cameras_hz: frames.iter().zip(&last.1).map(|(a, b)| (a - b) as f64 / dt).collect(),
-                    };
-                    let lidar = now.saturating_sub(self.last_packet_ns.load(Ordering::Relaxed))
-                        < self.heartbeat.as_nanos() as u64 * 2
-                        && counters.packets > 0;
-                    let cameras: Vec<bool> = rates.cameras_hz.iter().map(|r| *r > 0.0).collect();
-                    let state = (lidar, cameras.clone());
-                    if streaming.as_ref() != Some(&state) {
-                        self.emit(PipelineEvent::SensorsStreaming { lidar, cameras });
-                        streaming = Some(state);
-                    }
-                    let latency = self.stats.histogram(Stage::ScanToPublish).summary();
-                    tracing::debug!(
-                        "heartbeat: {:.0} packets/s, {:.1} frames/s published, latency {latency}",
-                        rates.packets_hz, rates.published_hz
-                    );
-                    let outputs = super::OutputStatus::new(&counters, self.export_clock.status(now));
-                    self.emit(PipelineEvent::Heartbeat { scans: counters.published, rates, latency, outputs });
-                    last = (counters, frames, now);
-                }
-            }
-        }
-        stop.store(true, Ordering::Relaxed);
-        let _ = self.camera_stop.send(true);
-        for t in self.camera_tasks.drain(..) {
-            let _ = t.await;
-        }
-
-        let threads = std::mem::take(&mut self.threads);
-        let joined = tokio::task::spawn_blocking(move || {
-            threads
-                .into_iter()
-                .filter_map(|(name, h)| h.join().is_err().then_some(name))
-                .collect::<Vec<_>>()
-        })
-        .await
-        .map_err(|e| PipelineError::Thread {
-            thread: "join",
-            reason: "the joining task failed".to_owned(),
-            source: Some(e.into()),
-        })?;
-        if let Some(name) = joined.first() {
-            return Err(PipelineError::Thread {
-                thread: name,
-                reason: "panicked".to_owned(),
-                source: None,
-            });
-        }
-        Ok(Summary {
-            counters: self.stats.counters(),
-            lidar: super::accounting::load(&self.lidar_counters),
-            camera_health: self
-                .camera_health
-                .iter()
-                .map(|h| h.get().map(|h| h.snapshot()))
-                .collect(),
-            stages: Stage::ALL
-                .iter()
-                .map(|s| (*s, self.stats.histogram(*s).summary()))
-                .collect(),
-            camera_frames: self.stats.camera_frames(),
-            shared_memory_bytes: self.shared_memory_bytes,
-            elapsed_ns: monotonic_ns() - self.started_ns,
-            replay_clock: self.replay_clock,
-        })
-    }
-
-    fn emit(&self, ev: PipelineEvent) {
-        if let Some(tx) = &self.events {
-            if tx.try_send(ev).is_err() {
-                self.stats.bump(Counter::events_dropped);
-            }
-        }
-    }
-}
-
-/// The fused layout of `config`'s rig and its fused and points publishers.
-pub(super) fn open_transport(
-    config: &PipelineConfig,
-) -> Result<(FusedLayout, FusePublishers), PipelineError> {
-    let rig = &config.rig;
-    let sizes: Vec<(u32, u32)> = rig.cameras.iter().map(|c| (c.width, c.height)).collect();
-    let layout = FusedLayout::new(&sizes, &LayerKind::ALL)
-        .map_err(|e| PipelineError::config_caused("rig.camera", "fused layout", e))?;
-    let node = format!("hydraview-{}", std::process::id());
-    let models: Vec<_> = rig
-        .cameras
-        .iter()
-        .map(crate::rectify::published_model)
-        .collect();
-    let fused = FusedPublisher::builder()
-        .prefix(&config.prefix)
-        .cameras(&layout)
-        .camera_models(&models)
-        .qos(config.fused_qos)
-        .node_name(&format!("{node}-fused"))
-        .create()?;
-    let points = if config.publish_points {
-        Some(
-            PointsPublisher::builder()
-                .prefix(&config.prefix)
-                .qos(config.points_qos)
-                .node_name(&format!("{node}-points"))
-                .create()?,
-        )
-    } else {
-        None
-    };
-    Ok((layout, FusePublishers { fused, points }))
 }
