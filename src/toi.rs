@@ -149,7 +149,7 @@ mod tests {
 
     fn lidar(rpm: f64, cut: f64) -> LidarConfig {
         LidarConfig {
-            model: "VLP-16".into(),
+            model: crate::rig::LidarModel::Pinned(velodyne::Model::Vlp16),
             rpm,
             cut_azimuth_deg: cut,
         }

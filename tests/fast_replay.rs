@@ -158,7 +158,13 @@ fn a_truncated_capture_is_refused_at_start_with_its_path() {
         config.prefix = format!("hv-fast-trunc-{}-{rate:?}", std::process::id());
         let e = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None)
             .expect_err("a truncated capture must be refused");
-        let msg = e.to_string();
+        // The error names the file; its source chain says what is wrong.
+        let mut msg = e.to_string();
+        let mut cause = std::error::Error::source(&e);
+        while let Some(c) = cause {
+            msg.push_str(&format!(": {c}"));
+            cause = c.source();
+        }
         assert!(msg.contains("cut.pcap"), "{rate:?}: {msg}");
         assert!(msg.contains("truncated"), "{rate:?}: {msg}");
     }

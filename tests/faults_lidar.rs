@@ -102,7 +102,7 @@ fn wrong_product_id_is_rejected_when_the_model_is_read_from_packets() {
     // A rig that pins the model decodes every packet as that model (an id
     // naming no model is not even counted then); "auto" reads it from each
     // packet.
-    rig.lidar.model = "auto".to_owned();
+    rig.lidar.model = hydraview::rig::LidarModel::Auto;
     let o = run_pcap("product", rig, &packets);
     let l = &o.summary.lidar;
     assert_eq!(l.unknown_product, bad, "{l:?}");
@@ -127,7 +127,7 @@ fn product_id_contradicting_the_pinned_model_is_counted_logged_and_decoded() {
         packets[i].payload[PRODUCT_ID_OFFSET] = Model::Vlp32c.product_id();
     }
     let rig = rig();
-    assert_eq!(rig.lidar.model, "VLP-16");
+    assert_eq!(rig.lidar.model.to_string(), "VLP-16");
     let mark = captured_log().len();
     let o = run_pcap("mismatch", rig, &packets);
     let l = &o.summary.lidar;

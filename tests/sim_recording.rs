@@ -142,7 +142,7 @@ fn the_same_seed_gives_the_same_bytes_and_the_recordings_open() {
     // The true rig reads back; every camera's recording opens and matches
     // the truth frame for frame.
     let true_rig = Rig::load(&a.join("rig.toml")).unwrap();
-    assert_eq!(true_rig.lidar.model, "VLP-16");
+    assert_eq!(true_rig.lidar.model.to_string(), "VLP-16");
     let truth = Truth::load(&a.join("truth")).unwrap();
     for (i, cam) in true_rig.cameras.iter().enumerate() {
         let rec = camera::Recording::open(a.join("cameras").join(&cam.name)).unwrap();

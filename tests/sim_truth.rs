@@ -71,7 +71,12 @@ fn load() -> Demo {
 /// The complete scans of the capture, through the driver's whole receive
 /// path (decoder, clock mapper, scan assembler).
 fn scans(d: &Demo) -> Vec<Scan> {
-    let model: Model = d.rig.lidar.model.parse().unwrap();
+    let model: Model = d
+        .rig
+        .lidar
+        .model
+        .pinned()
+        .expect("the fixture pins its model");
     let mut stream = LidarStream::new(StreamConfig {
         decoder: DecoderConfig {
             model: Some(model),
@@ -253,7 +258,12 @@ fn measured_toi_matches_the_simulated_sweep_within_a_tenth_of_a_millisecond() {
 /// The decoded points of every data packet, each with the surface the
 /// simulator says it hit and its true firing time.
 fn labelled_points(d: &Demo) -> Vec<(velodyne::Point, u16)> {
-    let model: Model = d.rig.lidar.model.parse().unwrap();
+    let model: Model = d
+        .rig
+        .lidar
+        .model
+        .pinned()
+        .expect("the fixture pins its model");
     let mut dec = Decoder::new(DecoderConfig {
         model: Some(model),
         ..DecoderConfig::default()

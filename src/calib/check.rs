@@ -13,7 +13,7 @@
 
 use velodyne::scan::{Scan, ScanConfig};
 use velodyne::stream::{LidarStream, StreamConfig};
-use velodyne::{DecoderConfig, Model, MonoNs, Point};
+use velodyne::{DecoderConfig, MonoNs, Point};
 
 use super::board::GrayImage;
 use super::edge_score::{depth_edges, edge_alignment_score, edge_map};
@@ -31,22 +31,9 @@ pub fn scans_of_capture<'a>(
     lidar: &LidarConfig,
     packets: impl IntoIterator<Item = (MonoNs, &'a [u8])>,
 ) -> Result<(Vec<Scan>, u64), CalibError> {
-    let model = if lidar.model.eq_ignore_ascii_case("auto") {
-        None
-    } else {
-        Some(
-            lidar
-                .model
-                .parse::<Model>()
-                .map_err(|e| CalibError::Input {
-                    what: "rig lidar model",
-                    reason: format!("`{}`: {e}", lidar.model),
-                })?,
-        )
-    };
     let mut stream = LidarStream::new(StreamConfig {
         decoder: DecoderConfig {
-            model,
+            model: lidar.model.pinned(),
             ..DecoderConfig::default()
         },
         scan: ScanConfig {
@@ -248,7 +235,7 @@ mod tests {
 
     fn lidar() -> LidarConfig {
         LidarConfig {
-            model: "VLP-16".into(),
+            model: crate::rig::LidarModel::Pinned(velodyne::Model::Vlp16),
             rpm: 600.0,
             cut_azimuth_deg: 180.0,
         }

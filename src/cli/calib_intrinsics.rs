@@ -202,7 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     camera.device = args.device.clone();
     let rig = Rig {
         lidar: LidarConfig {
-            model: "auto".into(),
+            model: hydraview::rig::LidarModel::Auto,
             rpm: 600.0,
             cut_azimuth_deg: 180.0,
         },

@@ -32,7 +32,7 @@ fn assert_field(text: &str, want_field: &str, reason_has: &str) {
 fn shipped_config_parses_and_validates() {
     let c = DaemonConfig::load(&shipped()).unwrap();
     assert_eq!(c.rig.cameras.len(), 6);
-    assert_eq!(c.rig.lidar.model, "VLP-16");
+    assert_eq!(c.rig.lidar.model.to_string(), "VLP-16");
     assert_eq!(
         c.rig_source,
         RigSource::File(Path::new(ROOT).join("config/rig.toml"))

@@ -24,7 +24,7 @@ use velodyne::replay::{CaptureSpan, Pacer, Rate};
 use velodyne::scan::ScanConfig;
 use velodyne::stream::StreamConfig;
 use velodyne::udp::{monotonic_ns, Receiver};
-use velodyne::{DecoderConfig, Model};
+use velodyne::DecoderConfig;
 
 use super::{CameraSource, LidarSource, PipelineError, ReplayRate};
 use crate::rig::{PixelFormat, Rig};
@@ -50,16 +50,9 @@ pub(super) fn stream_config(
     rig: &Rig,
     reorder_packets: u32,
 ) -> Result<StreamConfig, PipelineError> {
-    let model = if rig.lidar.model.eq_ignore_ascii_case("auto") {
-        None
-    } else {
-        Some(rig.lidar.model.parse::<Model>().map_err(|e| {
-            PipelineError::config_caused("rig.lidar.model", format!("`{}`", rig.lidar.model), e)
-        })?)
-    };
     Ok(StreamConfig {
         decoder: DecoderConfig {
-            model,
+            model: rig.lidar.model.pinned(),
             ..DecoderConfig::default()
         },
         scan: ScanConfig {

@@ -86,7 +86,10 @@ impl RigFile {
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Rig {
             lidar: LidarConfig {
-                model: self.lidar.model,
+                model: self.lidar.model.parse().map_err(|e| RigError::Lidar {
+                    field: "model",
+                    reason: format!("{e}; use \"auto\" or a model name such as \"VLP-16\""),
+                })?,
                 rpm: self.lidar.rpm,
                 cut_azimuth_deg: self.lidar.cut_azimuth_deg,
             },
@@ -97,7 +100,7 @@ impl RigFile {
     pub(super) fn from_rig(rig: &Rig) -> RigFile {
         RigFile {
             lidar: LidarSection {
-                model: rig.lidar.model.clone(),
+                model: rig.lidar.model.to_string(),
                 rpm: rig.lidar.rpm,
                 cut_azimuth_deg: rig.lidar.cut_azimuth_deg,
             },

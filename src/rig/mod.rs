@@ -33,14 +33,56 @@ pub struct Rig {
 /// The `[lidar]` section of the rig file.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LidarConfig {
-    /// `"auto"` (detect from the packets) or a model name that
-    /// [`velodyne::Model`] parses, e.g. `"VLP-16"`.
-    pub model: String,
+    /// Detected from the packets, or pinned (`model = "VLP-16"`).
+    pub model: LidarModel,
     /// Spin rate, revolutions per minute (the paper assumes 600).
     pub rpm: f64,
     /// LiDAR-frame azimuth `atan2(y, x)`, degrees, at which one scan ends and
     /// the next begins.
     pub cut_azimuth_deg: f64,
+}
+
+/// The rig's LiDAR model: parsed once from the rig file (`"auto"` or a
+/// name [`velodyne::Model`] parses), then carried in this type.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LidarModel {
+    /// Detected from each packet's product byte.
+    #[default]
+    Auto,
+    /// This model; packets that say otherwise are decoded as it, and
+    /// counted.
+    Pinned(velodyne::Model),
+}
+
+impl LidarModel {
+    /// The model the decoder is told to assume, if pinned.
+    pub fn pinned(self) -> Option<velodyne::Model> {
+        match self {
+            LidarModel::Auto => None,
+            LidarModel::Pinned(m) => Some(m),
+        }
+    }
+}
+
+impl std::fmt::Display for LidarModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LidarModel::Auto => f.write_str("auto"),
+            LidarModel::Pinned(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+impl std::str::FromStr for LidarModel {
+    type Err = velodyne::model::UnknownModel;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.trim().eq_ignore_ascii_case("auto") {
+            Ok(LidarModel::Auto)
+        } else {
+            s.parse().map(LidarModel::Pinned)
+        }
+    }
 }
 
 /// Pixel format a camera delivers.

@@ -115,14 +115,6 @@ fn duplicate(field: &'static str, value: &str, a: &Camera, b: &Camera) -> RigErr
 fn validate_lidar(rig: &Rig) -> Result<(), RigError> {
     let l = &rig.lidar;
     let bad = |field, reason: String| Err(RigError::Lidar { field, reason });
-    if l.model != "auto" {
-        if let Err(e) = l.model.parse::<velodyne::Model>() {
-            return bad(
-                "model",
-                format!("{e}; use \"auto\" or a model name such as \"VLP-16\""),
-            );
-        }
-    }
     if !(l.rpm.is_finite() && l.rpm > 0.0) {
         return bad("rpm", format!("must be a positive number, got {}", l.rpm));
     }

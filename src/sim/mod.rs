@@ -157,7 +157,7 @@ pub struct SimSummary {
 /// options, every camera delivering MJPEG (what the simulator encodes).
 pub fn true_rig(rig: &Rig, opts: &SimOptions) -> Rig {
     let mut r = rig.clone();
-    r.lidar.model = opts.lidar.model.name().to_string();
+    r.lidar.model = crate::rig::LidarModel::Pinned(opts.lidar.model);
     r.lidar.rpm = opts.lidar.rpm;
     for c in &mut r.cameras {
         c.format = PixelFormat::Mjpg;
