@@ -30,6 +30,14 @@ use ros2_dds::DdsConfig;
 
 const SUBSCRIBER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/ros2_dds/subscriber.py");
 
+/// The DDS tests one at a time: each runs participants, a Python
+/// interpreter and a replay, and on two cores four at once starve the
+/// discovery and reliable repair they check.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// A domain of its own per test process, so parallel runs do not meet.
 pub fn test_domain() -> u16 {
     20 + (std::process::id() % 200) as u16
@@ -88,6 +96,7 @@ fn assert_close(got: &serde_json::Value, want: &[f64], what: &str) {
 
 #[test]
 fn cyclone_dds_decodes_clouds_camera_info_and_a_late_tf_static() {
+    let _serial = serial();
     let Some(py) = python_common::python_with("cyclonedds", "cyclonedds") else {
         return;
     };
@@ -281,6 +290,7 @@ fn cyclone_dds_decodes_clouds_camera_info_and_a_late_tf_static() {
 /// will.
 #[test]
 fn odometry_from_cyclone_dds_reaches_the_feed() {
+    let _serial = serial();
     let Some(py) = python_common::python_with("cyclonedds", "cyclonedds") else {
         return;
     };
@@ -363,6 +373,7 @@ fn wall_ns() -> u64 {
 /// publishing, and the Cyclone DDS subscriber keeps receiving.
 #[test]
 fn garbage_on_the_dds_ports_does_not_stop_publishing() {
+    let _serial = serial();
     let Some(py) = python_with_cyclone() else {
         return;
     };
@@ -513,6 +524,7 @@ impl WaitOrKill for std::process::Child {
 /// no write fails.
 #[test]
 fn a_killed_subscriber_costs_the_publisher_nothing() {
+    let _serial = serial();
     let Some(py) = python_with_cyclone() else {
         return;
     };

@@ -161,7 +161,13 @@ while time.monotonic() - start < args.timeout:
     time.sleep(0.05)
     with lock:
         n = len(clouds)
-        done = "transforms" in late and time.monotonic() - last_cloud[0] > args.idle
+        # Every camera's camera_info too (reliable, re-sent once a second):
+        # on a loaded machine one reader may match a little later.
+        done = (
+            "transforms" in late
+            and time.monotonic() - last_cloud[0] > args.idle
+            and len(infos) >= len(args.cameras.split(","))
+        )
     if tf_reader is None and n >= args.late_after:
         late["reader_created_ns"] = time.time_ns()
         tf_reader = reader("/tf_static", rt.TFMessage, LATCHED, on_tf)
