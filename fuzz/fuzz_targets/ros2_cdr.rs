@@ -15,18 +15,13 @@ use ros2_msgs::velodyne_msgs::{decode_scan, VelodynePacket, VelodyneScan};
 use ros2_msgs::{CdrDecode, CdrEncode};
 
 fn scan_bytes(message: &[u8]) -> Option<Vec<u8>> {
-    let mut packets = Vec::new();
-    let header = decode_scan(message, |stamp, data| {
-        packets.push(VelodynePacket { stamp, data: *data })
-    })
-    .ok()?;
-    let owned: Vec<[u8; 1206]> = packets.iter().map(|p| p.data).collect();
+    let mut packets: Vec<(ros2_msgs::std_msgs::Time, [u8; 1206])> = Vec::new();
+    let header = decode_scan(message, |stamp, data| packets.push((stamp, *data))).ok()?;
     let refs: Vec<VelodynePacket<'_>> = packets
         .iter()
-        .zip(&owned)
-        .map(|(p, d)| VelodynePacket {
-            stamp: p.stamp,
-            data: d,
+        .map(|(stamp, data)| VelodynePacket {
+            stamp: *stamp,
+            data,
         })
         .collect();
     Some(

@@ -27,7 +27,8 @@ pub struct Ros2Config {
 /// The DDS publisher with the writer of each topic of the table.
 pub(super) struct DdsSink {
     publisher: DdsPublisher,
-    topics: Vec<TopicId>,
+    /// Per table topic, its writer (None: not offered over DDS).
+    topics: Vec<Option<TopicId>>,
     odometry: Option<OdometryFeed>,
 }
 
@@ -38,14 +39,23 @@ fn latched(name: &str, type_name: &str) -> bool {
 }
 
 impl DdsSink {
-    /// Starts the participant with one writer per `(name, type)` of the
-    /// table, in its order.
+    /// Starts the participant with one writer per `(name, type, offered)`
+    /// of the table that is offered; the others (depth images) are not
+    /// published over DDS. Table indices are kept: topic `i` of the table
+    /// is writer `topics[i]`.
     pub fn start<'a>(
         config: &Ros2Config,
-        table: impl Iterator<Item = (&'a str, &'a str)>,
+        table: impl Iterator<Item = (&'a str, &'a str, bool)>,
     ) -> Option<DdsSink> {
-        let specs: Vec<TopicSpec> = table
-            .map(|(name, type_name)| TopicSpec {
+        let mut specs: Vec<TopicSpec> = Vec::new();
+        let mut topics: Vec<Option<TopicId>> = Vec::new();
+        for (name, type_name, offered) in table {
+            if !offered {
+                topics.push(None);
+                continue;
+            }
+            topics.push(Some(TopicId(specs.len())));
+            specs.push(TopicSpec {
                 name: name.to_owned(),
                 type_name: type_name.to_owned(),
                 qos: if latched(name, type_name) {
@@ -53,9 +63,8 @@ impl DdsSink {
                 } else {
                     TopicQos::SensorData
                 },
-            })
-            .collect();
-        let topics = (0..specs.len()).map(TopicId).collect();
+            });
+        }
         match DdsPublisher::start(&config.dds, specs, config.odometry_topic.as_deref()) {
             Ok(publisher) => {
                 tracing::info!(
@@ -81,7 +90,7 @@ impl DdsSink {
 
     /// Whether table topic `topic` is published over DDS.
     pub fn takes(&self, topic: usize) -> bool {
-        self.topics.get(topic).is_some()
+        self.topics.get(topic).is_some_and(Option::is_some)
     }
 
     /// Offers table topic `topic`'s message; `keep` returns the bytes for
@@ -94,7 +103,7 @@ impl DdsSink {
         keep: bool,
         stats: &PipelineStats,
     ) -> Option<Vec<u8>> {
-        let Some(&id) = self.topics.get(topic) else {
+        let Some(&Some(id)) = self.topics.get(topic) else {
             return Some(data);
         };
         let (offered, back) = if keep {

@@ -254,8 +254,7 @@ impl RosOutput {
                 table
                     .defs
                     .iter()
-                    .filter(|(n, ..)| !n.ends_with("/depth"))
-                    .map(|(n, t, ..)| (n.as_str(), *t)),
+                    .map(|(n, t, ..)| (n.as_str(), *t, !n.ends_with("/depth"))),
             )
         });
         RosOutput {
