@@ -5,10 +5,12 @@
 //! the simulator `hydraview-sim` and the pictures `hydraview-overlay`, all
 //! re-exported here under their module names; this library holds what the
 //! daemon composes around them (pipeline shells, transport, config,
-//! notify, exports).
+//! notify, the supervisor of `hydraview run`, exports).
 //! See docs/architecture.md.
 
+pub mod bench;
 pub mod config;
+pub mod demo_fixture;
 pub mod export;
 pub mod faults;
 pub mod latency_capture;
@@ -16,6 +18,7 @@ pub mod notify;
 pub mod pipeline;
 pub mod plot;
 pub mod subscribe;
+pub mod supervisor;
 pub mod transport;
 
 pub use camera;

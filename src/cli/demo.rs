@@ -75,27 +75,6 @@ pub struct Args {
     pub ros2_loopback: bool,
 }
 
-/// Finds the fixture: `--fixture`, else `fixtures/demo` under the working
-/// directory, else under the source tree this binary was built from.
-fn fixture_dir(arg: Option<PathBuf>) -> anyhow::Result<PathBuf> {
-    if let Some(p) = arg {
-        return Ok(p);
-    }
-    let candidates = [
-        PathBuf::from("fixtures/demo"),
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/demo"),
-    ];
-    candidates
-        .iter()
-        .find(|p| p.join("rig.toml").is_file())
-        .cloned()
-        .with_context(|| {
-            "fixture recording fixtures/demo not found (run from the repository root, or pass \
-             --fixture DIR; regenerate with `hydraview sim --out fixtures/demo --duration 3 \
-             --seed 1 --image-scale 0.5`)"
-        })
-}
-
 /// The rig's constant LiDAR delay: the simulator notes it in
 /// `truth/sim.toml` (packet duration + link latency); a real rig measures it.
 pub(crate) fn lidar_delay_ns(fixture: &Path) -> u64 {
@@ -111,7 +90,7 @@ pub(crate) fn lidar_delay_ns(fixture: &Path) -> u64 {
 
 /// Runs the demo.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let fixture = fixture_dir(args.fixture)?;
+    let fixture = hydraview::demo_fixture::locate(args.fixture.as_deref())?;
     let rig_path = fixture.join("rig.toml");
     let rig = Rig::load(&rig_path).with_context(|| format!("loading {}", rig_path.display()))?;
     let pcap = fixture.join("lidar.pcap");

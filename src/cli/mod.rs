@@ -1,8 +1,6 @@
 //! One module per subcommand; each has `Args` (clap) and `run`.
 
 pub mod bench;
-pub mod bench_loop;
-pub mod bench_stats;
 pub mod bench_views;
 pub mod calib;
 pub mod calib_check;
@@ -20,7 +18,6 @@ pub mod listen;
 pub mod replay;
 pub mod rig;
 pub mod run;
-pub mod run_supervisor;
 pub mod sim;
 pub mod soak;
 pub mod view;

@@ -1,7 +1,7 @@
 //! `hydraview run`: the vehicle daemon. Loads the daemon config, runs the
 //! pipeline until SIGTERM/SIGINT, and keeps systemd informed over
 //! `NOTIFY_SOCKET` (READY, STATUS, WATCHDOG, STOPPING) as decided by
-//! [`super::run_supervisor::Supervisor`] from the pipeline's events.
+//! [`hydraview::supervisor::Supervisor`] from the pipeline's events.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,7 +20,7 @@ use hydraview::pipeline::{
 use hydraview::sync::{SyncConfig, ThresholdMode};
 use hydraview::transport::Qos;
 
-use super::run_supervisor::{Action, Supervisor, SupervisorConfig};
+use hydraview::supervisor::{Action, Supervisor, SupervisorConfig};
 
 /// Arguments of `hydraview run`.
 #[derive(clap::Args, Debug)]

@@ -130,17 +130,6 @@ fn rss() -> anyhow::Result<Rss> {
     })
 }
 
-fn fixture_dir(arg: Option<PathBuf>) -> PathBuf {
-    arg.unwrap_or_else(|| {
-        let here = PathBuf::from("fixtures/demo");
-        if here.join("rig.toml").exists() {
-            here
-        } else {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo"))
-        }
-    })
-}
-
 /// One to three faults, at random.
 fn random_faults(packets: &mut Vec<TimedPacket>, rng: &mut FaultRng, totals: &mut Totals) {
     let n = packets.len();
@@ -176,7 +165,7 @@ fn random_faults(packets: &mut Vec<TimedPacket>, rng: &mut FaultRng, totals: &mu
 
 /// Runs the soak.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let fixture = fixture_dir(args.fixture);
+    let fixture = hydraview::demo_fixture::locate(args.fixture.as_deref())?;
     let rig_path = fixture.join("rig.toml");
     let rig = Rig::load(&rig_path).with_context(|| format!("loading {}", rig_path.display()))?;
     let pcap = fixture.join("lidar.pcap");

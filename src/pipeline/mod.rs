@@ -339,7 +339,7 @@ pub struct PublishedFrame {
 }
 
 /// What a finished run did.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct Summary {
     /// Final counters.
     pub counters: Counters,

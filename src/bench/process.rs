@@ -1,8 +1,32 @@
-//! Process figures for `hydraview bench`, read from `/proc` (no `unsafe`
-//! outside the drivers and the transport, so no `getrusage` call): CPU time
-//! of the whole process and per thread, resident memory, and percentiles.
+//! Process figures for the bench, read from `/proc` (no `unsafe` outside
+//! the drivers and the transport, so no `getrusage` call): CPU time of the
+//! whole process and per thread, resident memory, and percentiles.
 
-use anyhow::Context;
+/// A `/proc/self` file that could not be read or understood.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcError {
+    /// The file could not be read.
+    #[error("reading {path}")]
+    Read {
+        /// The file.
+        path: &'static str,
+        /// What went wrong.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file lacks the field (not Linux, or a kernel of another format).
+    #[error("{path}: no {field}")]
+    Field {
+        /// The file.
+        path: &'static str,
+        /// The field looked for.
+        field: &'static str,
+    },
+}
+
+fn read(path: &'static str) -> Result<String, ProcError> {
+    std::fs::read_to_string(path).map_err(|source| ProcError::Read { path, source })
+}
 
 /// Linux exports CPU times in `/proc` in USER_HZ ticks, fixed at 100 on
 /// every architecture regardless of the kernel's HZ.
@@ -19,12 +43,15 @@ pub struct CpuSample {
 
 impl CpuSample {
     /// The process's CPU time now.
-    pub fn now() -> anyhow::Result<CpuSample> {
-        let text = std::fs::read_to_string("/proc/self/stat").context("reading /proc/self/stat")?;
-        let cpu_ns = stat_cpu_ns(&text).context("parsing /proc/self/stat")?;
+    pub fn now() -> Result<CpuSample, ProcError> {
+        const STAT: &str = "/proc/self/stat";
+        let cpu_ns = stat_cpu_ns(&read(STAT)?).ok_or(ProcError::Field {
+            path: STAT,
+            field: "utime and stime",
+        })?;
         Ok(CpuSample {
             cpu_ns,
-            wall_ns: hydraview::transport::monotonic_now_ns(),
+            wall_ns: crate::transport::monotonic_now_ns(),
         })
     }
 }
@@ -81,10 +108,14 @@ impl ThreadTimes {
 }
 
 /// (VmHWM, VmRSS) of this process, MB.
-pub fn memory_mb() -> anyhow::Result<(f64, f64)> {
-    let text = std::fs::read_to_string("/proc/self/status").context("reading /proc/self/status")?;
-    let kb = |key: &str| {
-        status_kb(&text, key).with_context(|| format!("/proc/self/status: no {key} line"))
+pub fn memory_mb() -> Result<(f64, f64), ProcError> {
+    const STATUS: &str = "/proc/self/status";
+    let text = read(STATUS)?;
+    let kb = |field: &'static str| {
+        status_kb(&text, field).ok_or(ProcError::Field {
+            path: STATUS,
+            field,
+        })
     };
     Ok((kb("VmHWM")? as f64 / 1024.0, kb("VmRSS")? as f64 / 1024.0))
 }

@@ -1,4 +1,4 @@
-//! Looping a recording for `hydraview bench`: the 3 s fixture holds ~29
+//! Looping a recording for the bench: the 3 s fixture holds ~29
 //! scans, the bench wants hundreds. Copy `n` times, each copy shifted by
 //! one period on every clock the pipeline reads (pcap capture time, the
 //! sensor's top-of-hour timestamp in each data packet, the frames' time,
@@ -8,17 +8,72 @@
 
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use camera::recording::RecordingError;
 use camera::{Recording, RecordingWriter};
 use velodyne::packet::{DATA_PACKET_LEN, TIMESTAMP_OFFSET};
-use velodyne::pcap::PcapWriter;
+use velodyne::pcap::{PcapError, PcapWriteError, PcapWriter};
 
-use hydraview::rig::Rig;
+use crate::rig::Rig;
 
 /// Microseconds in an hour: the sensor's timestamp wraps there.
 const HOUR_US: u64 = 3_600_000_000;
+
+/// Why [`write_looped`] failed; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    /// The source capture could not be read.
+    #[error("reading {path}")]
+    ReadPcap {
+        /// The capture.
+        path: PathBuf,
+        /// What went wrong.
+        #[source]
+        source: PcapError,
+    },
+    /// The source capture holds no timed data packet.
+    #[error("{path}: no timed Velodyne data packets")]
+    NoPackets {
+        /// The capture.
+        path: PathBuf,
+    },
+    /// A data packet too short for its timestamp.
+    #[error("{path} packet {index}: too short")]
+    ShortPacket {
+        /// The capture.
+        path: PathBuf,
+        /// Index among the data packets.
+        index: usize,
+    },
+    /// Writing the looped capture failed.
+    #[error("writing {path}")]
+    WritePcap {
+        /// The looped capture.
+        path: PathBuf,
+        /// What went wrong.
+        #[source]
+        source: PcapWriteError,
+    },
+    /// A camera recording could not be read or written.
+    #[error("camera recording {path}")]
+    Camera {
+        /// The camera directory.
+        path: PathBuf,
+        /// What went wrong.
+        #[source]
+        source: RecordingError,
+    },
+    /// A file or directory of the copy could not be made.
+    #[error("writing {path}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// What went wrong.
+        #[source]
+        source: std::io::Error,
+    },
+}
 
 /// What [`write_looped`] made.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,38 +108,48 @@ pub fn shift_packet_time(packet: &mut [u8], shift_us: u64) -> Option<()> {
 
 /// Writes `copies` back-to-back copies of the recording in `src`
 /// (`lidar.pcap`, `cameras/<name>/`, `rig.toml`) into `dst`.
-pub fn write_looped(src: &Path, dst: &Path, rig: &Rig, copies: u32) -> anyhow::Result<Looped> {
+pub fn write_looped(src: &Path, dst: &Path, rig: &Rig, copies: u32) -> Result<Looped, LoopError> {
     let pcap_in = src.join("lidar.pcap");
-    let datagrams = velodyne::pcap::read_udp_file(&pcap_in)
-        .with_context(|| format!("reading {}", pcap_in.display()))?;
+    let datagrams =
+        velodyne::pcap::read_udp_file(&pcap_in).map_err(|source| LoopError::ReadPcap {
+            path: pcap_in.clone(),
+            source,
+        })?;
     let packets: Vec<_> = datagrams
         .into_iter()
         .filter(|d| d.payload.len() == DATA_PACKET_LEN)
         .filter_map(|d| d.ts_ns.map(|t| (t, d)))
         .collect();
+    let camera_err = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| LoopError::Camera { path, source }
+    };
     let mut recordings = Vec::with_capacity(rig.cameras.len());
     for cam in &rig.cameras {
         let dir = src.join("cameras").join(&cam.name);
-        let rec = Recording::open(&dir)
-            .with_context(|| format!("opening camera recording {}", dir.display()))?;
-        recordings.push(rec);
+        recordings.push(Recording::open(&dir).map_err(camera_err(&dir))?);
     }
     let (Some(first), Some(last)) = (packets.first().map(|p| p.0), packets.last().map(|p| p.0))
     else {
-        anyhow::bail!("{}: no timed Velodyne data packets", pcap_in.display());
+        return Err(LoopError::NoPackets { path: pcap_in });
     };
     let interval = (last - first) / (packets.len() as u64 - 1).max(1);
     let period_ns = loop_period_ns(first, last, interval);
 
-    std::fs::create_dir_all(dst).with_context(|| format!("creating {}", dst.display()))?;
+    let io_err = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| LoopError::Io { path, source }
+    };
+    std::fs::create_dir_all(dst).map_err(io_err(dst))?;
     let rig_path = dst.join("rig.toml");
-    std::fs::write(&rig_path, rig.to_toml_string())
-        .with_context(|| format!("writing {}", rig_path.display()))?;
+    std::fs::write(&rig_path, rig.to_toml_string()).map_err(io_err(&rig_path))?;
     let pcap_out = dst.join("lidar.pcap");
-    let file =
-        File::create(&pcap_out).with_context(|| format!("creating {}", pcap_out.display()))?;
-    let mut pcap = PcapWriter::new(BufWriter::new(file))
-        .with_context(|| format!("writing {}", pcap_out.display()))?;
+    let file = File::create(&pcap_out).map_err(io_err(&pcap_out))?;
+    let write_err = |source| LoopError::WritePcap {
+        path: pcap_out.clone(),
+        source,
+    };
+    let mut pcap = PcapWriter::new(BufWriter::new(file)).map_err(write_err)?;
     let mut out = Looped {
         copies,
         period_ns,
@@ -97,21 +162,24 @@ pub fn write_looped(src: &Path, dst: &Path, rig: &Rig, copies: u32) -> anyhow::R
         for (index, (ts, d)) in packets.iter().enumerate() {
             payload.clear();
             payload.extend_from_slice(&d.payload);
-            shift_packet_time(&mut payload, shift / 1000)
-                .with_context(|| format!("{} packet {index}: too short", pcap_in.display()))?;
+            shift_packet_time(&mut payload, shift / 1000).ok_or_else(|| {
+                LoopError::ShortPacket {
+                    path: pcap_in.clone(),
+                    index,
+                }
+            })?;
             pcap.write_udp(ts + shift, d.src, d.dst, &payload)
-                .with_context(|| format!("writing {}", pcap_out.display()))?;
+                .map_err(write_err)?;
             out.packets += 1;
         }
     }
-    pcap.flush()
-        .with_context(|| format!("flushing {}", pcap_out.display()))?;
+    pcap.flush().map_err(write_err)?;
 
     let mut bytes = Vec::new();
     for (cam, rec) in rig.cameras.iter().zip(&recordings) {
         let dir = dst.join("cameras").join(&cam.name);
         let mut w = RecordingWriter::create(&dir, rec.format, rec.width, rec.height)
-            .with_context(|| format!("creating {}", dir.display()))?;
+            .map_err(camera_err(&dir))?;
         let seq_step = rec.frames.last().map_or(0, |f| f.meta.seq + 1);
         for copy in 0..u64::from(copies) {
             let shift = copy * period_ns;
@@ -123,14 +191,13 @@ pub fn write_looped(src: &Path, dst: &Path, rig: &Rig, copies: u32) -> anyhow::R
                 }
                 let f = rec
                     .read_frame(i, &mut bytes)
-                    .with_context(|| format!("reading {} frame {i}", rec.dir.display()))?;
+                    .map_err(camera_err(&rec.dir))?;
                 let mut meta = f.meta;
                 meta.seq += copy * seq_step;
                 meta.time_ns += shift;
                 meta.driver_ts_ns += shift;
                 meta.arrival_ns += shift;
-                w.write(&meta, &bytes)
-                    .with_context(|| format!("writing {}", dir.display()))?;
+                w.write(&meta, &bytes).map_err(camera_err(&dir))?;
                 out.frames += 1;
             }
         }

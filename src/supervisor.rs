@@ -1,6 +1,7 @@
-//! What `hydraview run` tells systemd and the log, decided from the
+//! What the daemon tells systemd and the log, decided from the
 //! pipeline's events and the time, without touching a socket or a clock
-//! (the shell in `run.rs` feeds it and carries out its [`Action`]s).
+//! (sans-IO: the shell of `hydraview run` feeds it and carries out its
+//! [`Action`]s).
 //!
 //! - READY=1 once every sensor streams, or after the ready timeout with a
 //!   STATUS naming the sensors that are missing (degraded start: a vehicle
@@ -15,9 +16,9 @@
 use std::fmt::Write as _;
 use std::time::Duration;
 
-use hydraview::notify::NotifyState;
-use hydraview::pipeline::{Histogram, LatencySummary, OutputStatus, PipelineEvent, Rates};
-use hydraview::sync::SyncStatus;
+use crate::notify::NotifyState;
+use crate::pipeline::{Histogram, LatencySummary, OutputStatus, PipelineEvent, Rates};
+use crate::sync::SyncStatus;
 
 /// Something the shell must do.
 #[derive(Clone, Debug, PartialEq)]
@@ -361,8 +362,8 @@ impl Supervisor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hydraview::pipeline::PublishedFrame;
-    use hydraview::sync::{FrameStamp, SyncDecision};
+    use crate::pipeline::PublishedFrame;
+    use crate::sync::{FrameStamp, SyncDecision};
 
     fn sup(watchdog: bool) -> Supervisor {
         Supervisor::new(SupervisorConfig {
@@ -495,7 +496,7 @@ mod tests {
 
     #[test]
     fn status_shows_recording_drops_and_the_time_source() {
-        use hydraview::pipeline::{GpsState, TimeSource, TimeStatus};
+        use crate::pipeline::{GpsState, TimeSource, TimeStatus};
         use velodyne::position::PpsStatus;
         let mut v = sup(true);
         let st = status_of(&v.on_event(&heartbeat(10), s(1.0)));
@@ -524,7 +525,7 @@ mod tests {
 
     #[test]
     fn status_says_a_stale_motion_input_and_the_estimate() {
-        use hydraview::pipeline::{InputState, MotionInputKind, MotionStatus};
+        use crate::pipeline::{InputState, MotionInputKind, MotionStatus};
         let mut v = sup(true);
         let st = status_of(&v.on_event(&heartbeat(10), s(1.0)));
         assert!(!st.contains("motion"), "{st}");
