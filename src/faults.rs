@@ -120,6 +120,50 @@ fn shift_toh(p: &mut TimedPacket, delta_us: i64) {
     }
 }
 
+/// Applies one to three faults chosen at random to `packets` (each
+/// chosen for the capture as the previous ones left it); returns each
+/// fault's name, as the soak reports it, and the packets it touched.
+pub fn apply_random(
+    packets: &mut Vec<TimedPacket>,
+    rng: &mut FaultRng,
+) -> Vec<(&'static str, u64)> {
+    (0..1 + rng.below(3))
+        .map(|_| {
+            let (name, fault) = random_fault(packets.len(), rng);
+            (name, apply(packets, fault, rng))
+        })
+        .collect()
+}
+
+/// One fault chosen at random for a capture of `packets` packets.
+fn random_fault(packets: usize, rng: &mut FaultRng) -> (&'static str, Fault) {
+    let n = packets as u64;
+    match rng.below(7) {
+        0 => ("loss 20%", Fault::Loss(0.2)),
+        1 => ("reorder", Fault::Reorder(1 + rng.below(40) as usize)),
+        2 => ("duplicate", Fault::Duplicate(1 + rng.below(40) as usize)),
+        3 => (
+            "wrong product id",
+            Fault::WrongProduct(1 + rng.below(40) as usize),
+        ),
+        4 => (
+            "time backwards",
+            Fault::TimeBackwards {
+                at: rng.below(n) as usize,
+                by_us: 1_000 + rng.below(2_000_000) as u32,
+            },
+        ),
+        5 => ("hour rollover", Fault::HourRollover),
+        _ => (
+            "sensor reboot",
+            Fault::Reboot {
+                at: rng.below(n) as usize,
+                gap_ns: 100_000_000 + rng.below(900_000_000),
+            },
+        ),
+    }
+}
+
 /// Applies `fault` to `packets`; returns how many packets it touched
 /// (dropped, swapped pairs, duplicated, relabelled, or time-shifted).
 pub fn apply(packets: &mut Vec<TimedPacket>, fault: Fault, rng: &mut FaultRng) -> u64 {
@@ -255,6 +299,25 @@ mod tests {
                 }
             })
             .collect()
+    }
+
+    #[test]
+    fn random_faults_are_one_to_three_and_reproducible() {
+        let (mut a, mut b) = (packets(500), packets(500));
+        let (mut ra, mut rb) = (FaultRng::new(7), FaultRng::new(7));
+        let mut counts = std::collections::BTreeSet::new();
+        for _ in 0..40 {
+            let fa = apply_random(&mut a, &mut ra);
+            assert_eq!(fa, apply_random(&mut b, &mut rb), "same seed, same faults");
+            assert!((1..=3).contains(&fa.len()), "{fa:?}");
+            counts.insert(fa.len());
+        }
+        assert_eq!(a, b);
+        assert_eq!(
+            counts.len(),
+            3,
+            "every count drawn in 40 rounds: {counts:?}"
+        );
     }
 
     #[test]

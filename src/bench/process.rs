@@ -127,6 +127,46 @@ pub fn reset_peak_rss() -> bool {
     std::fs::write("/proc/self/clear_refs", "5").is_ok()
 }
 
+/// Resident memory of this process and its threads (what a leak across
+/// runs grows), from `/proc/self/status`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Resident {
+    /// VmRSS, KiB.
+    pub total: u64,
+    /// RssAnon (heap, stacks), KiB.
+    pub anon: u64,
+    /// RssShmem (the iceoryx2 segments touched), KiB.
+    pub shmem: u64,
+    /// Threads alive.
+    pub threads: u64,
+}
+
+impl Resident {
+    /// This process now.
+    pub fn now() -> Result<Resident, ProcError> {
+        const STATUS: &str = "/proc/self/status";
+        let text = read(STATUS)?;
+        let missing = |field| ProcError::Field {
+            path: STATUS,
+            field,
+        };
+        Ok(Resident {
+            total: status_kb(&text, "VmRSS").ok_or(missing("VmRSS"))?,
+            anon: status_kb(&text, "RssAnon").ok_or(missing("RssAnon"))?,
+            shmem: status_kb(&text, "RssShmem").ok_or(missing("RssShmem"))?,
+            threads: status_value(&text, "Threads").ok_or(missing("Threads"))?,
+        })
+    }
+}
+
+/// A `Key:   123` line of `/proc/*/status` (a count, no unit).
+pub fn status_value(status: &str, key: &str) -> Option<u64> {
+    status.lines().find_map(|l| {
+        let v = l.strip_prefix(key)?.strip_prefix(':')?;
+        v.trim().parse().ok()
+    })
+}
+
 /// A `Key:   123 kB` line of `/proc/*/status`.
 pub fn status_kb(status: &str, key: &str) -> Option<u64> {
     status.lines().find_map(|l| {
@@ -179,6 +219,9 @@ mod tests {
         assert_eq!(status_kb(s, "VmHWM"), Some(2048));
         assert_eq!(status_kb(s, "VmRSS"), Some(1024));
         assert_eq!(status_kb(s, "VmSwap"), None);
+        assert_eq!(status_value("Threads:\t12\n", "Threads"), Some(12));
+        let r = Resident::now().unwrap();
+        assert!(r.total >= r.anon && r.threads >= 1, "{r:?}");
         let mut v: Vec<f64> = (1..=100).rev().map(f64::from).collect();
         assert_eq!(percentile(&mut v, 50.0), 50.0);
         assert_eq!(percentile(&mut v, 99.0), 99.0);

@@ -11,7 +11,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use hydraview::faults::{self, Fault, FaultRng, TimedPacket};
+use hydraview::bench::process::Resident;
+use hydraview::faults::{self, FaultRng, TimedPacket};
 use hydraview::pipeline::{
     self, CameraSource, Counters, LidarCounters, LidarSource, PipelineConfig, ReplayRate,
     ScanLedger,
@@ -82,83 +83,13 @@ impl Totals {
         self.late += c.late;
         self.missing += c.missing;
         self.decode_errors += c.decode_errors;
-        let t = &mut self.lidar;
-        t.received += l.received;
-        t.foreign += l.foreign;
-        t.kernel_drops += l.kernel_drops;
-        t.malformed += l.malformed;
-        t.unknown_product += l.unknown_product;
-        t.product_mismatch += l.product_mismatch;
-        t.bad_timestamp += l.bad_timestamp;
-        t.lost_packets += l.lost_packets;
-        t.duplicates += l.duplicates;
-        t.reordered += l.reordered;
-        t.late += l.late;
-        t.assembler_resets += l.assembler_resets;
-        t.clock_resets += l.clock_resets;
-        t.incomplete_scans += l.incomplete_scans;
+        self.lidar += l;
     }
 }
 
-/// Resident memory of this process, KiB (Linux `/proc/self/status`).
-#[derive(Clone, Copy, Debug)]
-struct Rss {
-    total: u64,
-    /// Heap, stacks: what a leak grows.
-    anon: u64,
-    /// Shared memory (the iceoryx2 segments) touched.
-    shmem: u64,
-    /// Threads alive.
-    threads: u64,
-}
-
-fn rss() -> anyhow::Result<Rss> {
-    let status =
-        std::fs::read_to_string("/proc/self/status").context("reading /proc/self/status")?;
-    let field = |name: &str| -> anyhow::Result<u64> {
-        status
-            .lines()
-            .find_map(|l| l.strip_prefix(name))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-            .with_context(|| format!("no {name} line in /proc/self/status"))
-    };
-    Ok(Rss {
-        total: field("VmRSS:")?,
-        anon: field("RssAnon:")?,
-        shmem: field("RssShmem:")?,
-        threads: field("Threads:")?,
-    })
-}
-
-/// One to three faults, at random.
+/// One to three faults, at random, applied and counted.
 fn random_faults(packets: &mut Vec<TimedPacket>, rng: &mut FaultRng, totals: &mut Totals) {
-    let n = packets.len();
-    for _ in 0..1 + rng.below(3) {
-        let (name, fault) = match rng.below(7) {
-            0 => ("loss 20%", Fault::Loss(0.2)),
-            1 => ("reorder", Fault::Reorder(1 + rng.below(40) as usize)),
-            2 => ("duplicate", Fault::Duplicate(1 + rng.below(40) as usize)),
-            3 => (
-                "wrong product id",
-                Fault::WrongProduct(1 + rng.below(40) as usize),
-            ),
-            4 => (
-                "time backwards",
-                Fault::TimeBackwards {
-                    at: rng.below(n as u64) as usize,
-                    by_us: 1_000 + rng.below(2_000_000) as u32,
-                },
-            ),
-            5 => ("hour rollover", Fault::HourRollover),
-            _ => (
-                "sensor reboot",
-                Fault::Reboot {
-                    at: rng.below(n as u64) as usize,
-                    gap_ns: 100_000_000 + rng.below(900_000_000),
-                },
-            ),
-        };
-        let touched = faults::apply(packets, fault, rng);
+    for (name, touched) in faults::apply_random(packets, rng) {
         totals.fault(name, touched);
     }
 }
@@ -183,8 +114,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     let mut rng = FaultRng::new(args.seed);
     let mut totals = Totals::default();
-    let rss_start = rss()?.total;
-    let mut samples: Vec<(f64, Rss)> = vec![(0.0, rss()?)];
+    let rss_start = Resident::now()?.total;
+    let mut samples: Vec<(f64, Resident)> = vec![(0.0, Resident::now()?)];
     let mut warm: Option<u64> = None;
     let mut next_sample = 60.0_f64.min(args.duration / 2.0);
     println!(
@@ -214,7 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None)
             .with_context(|| format!("soak loop {}", totals.loops + 1))?;
         totals.add(&summary.counters, &summary.lidar);
-        let now = rss()?;
+        let now = Resident::now()?;
         let t = started.elapsed().as_secs_f64();
         if warm.is_none() {
             // The first loop maps the shared memory and grows the pools;
@@ -226,7 +157,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             next_sample += 60.0;
         }
     }
-    let end = rss()?;
+    let end = Resident::now()?;
     let rss_end = end.total;
     let elapsed = started.elapsed().as_secs_f64();
     samples.push((elapsed, end));
@@ -254,7 +185,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_report(t: &Totals, rss: &[(f64, Rss)], elapsed: f64) {
+fn print_report(t: &Totals, rss: &[(f64, Resident)], elapsed: f64) {
     println!(
         "soak: {} loops in {elapsed:.0} s; faults injected (kind: loops, packets touched):",
         t.loops

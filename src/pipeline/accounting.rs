@@ -60,6 +60,53 @@ pub struct LidarCounters {
     pub incomplete_scans: u64,
 }
 
+/// Sums counters of several runs (the soak's totals), field by field: the
+/// destructuring makes a new counter a compile error here, not a silent 0.
+impl std::ops::AddAssign<&LidarCounters> for LidarCounters {
+    fn add_assign(&mut self, o: &LidarCounters) {
+        let LidarCounters {
+            received,
+            foreign,
+            kernel_drops,
+            truncated,
+            stream_packets,
+            decoded,
+            malformed,
+            wrong_length,
+            unknown_product,
+            product_mismatch,
+            bad_timestamp,
+            lost_packets,
+            duplicates,
+            reordered,
+            late,
+            assembler_resets,
+            clock_resets,
+            scans,
+            incomplete_scans,
+        } = *o;
+        self.received += received;
+        self.foreign += foreign;
+        self.kernel_drops += kernel_drops;
+        self.truncated += truncated;
+        self.stream_packets += stream_packets;
+        self.decoded += decoded;
+        self.malformed += malformed;
+        self.wrong_length += wrong_length;
+        self.unknown_product += unknown_product;
+        self.product_mismatch += product_mismatch;
+        self.bad_timestamp += bad_timestamp;
+        self.lost_packets += lost_packets;
+        self.duplicates += duplicates;
+        self.reordered += reordered;
+        self.late += late;
+        self.assembler_resets += assembler_resets;
+        self.clock_resets += clock_resets;
+        self.scans += scans;
+        self.incomplete_scans += incomplete_scans;
+    }
+}
+
 impl LidarCounters {
     /// The counters of `stream` alone (packets fed to it without a
     /// socket: the receiver's counters stay 0).
@@ -193,6 +240,29 @@ impl ScanLedger {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lidar_counters_add_every_field() {
+        let mut one = LidarCounters {
+            received: 1,
+            late: 2,
+            incomplete_scans: 3,
+            truncated: 4,
+            ..LidarCounters::default()
+        };
+        let copy = one;
+        one += &copy;
+        assert_eq!(
+            one,
+            LidarCounters {
+                received: 2,
+                late: 4,
+                incomplete_scans: 6,
+                truncated: 8,
+                ..LidarCounters::default()
+            }
+        );
+    }
 
     #[test]
     fn ledger_balances_only_when_every_scan_is_counted() {
