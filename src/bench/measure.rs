@@ -83,6 +83,13 @@ pub struct RunOutput<'a> {
     pub mcap_bytes: Option<u64>,
 }
 
+/// How often the window's end is sampled: reading `/proc/self/task/*`
+/// for every published frame was ~0.5 % of a core in the bench's own
+/// thread, counted as the daemon's CPU. The window then ends at most this
+/// long before the last frame (CPU and wall time are read together, so
+/// the figure is not biased, only its window a little shorter).
+pub const SAMPLE_EVERY_NS: u64 = 1_000_000_000;
+
 /// The accumulator of one run.
 #[derive(Debug)]
 pub struct Measurement {
@@ -93,6 +100,8 @@ pub struct Measurement {
     published: usize,
     window: Option<ProcessSample>,
     last: Option<ProcessSample>,
+    /// `published_ns` of the frame the last sample was taken at.
+    last_sampled_ns: u64,
     first_measured_seq: Option<u64>,
     publish_ms: Vec<f64>,
     /// Scan seq → ns from scan end to every camera decided.
@@ -113,6 +122,7 @@ impl Measurement {
             published: 0,
             window: None,
             last: None,
+            last_sampled_ns: 0,
             first_measured_seq: None,
             publish_ms: Vec::new(),
             waited_ns: HashMap::new(),
@@ -121,16 +131,24 @@ impl Measurement {
         }
     }
 
-    /// Whether the next published frame needs a process sample (it opens
-    /// the window, or is inside it).
-    pub fn wants_sample(&self) -> bool {
-        self.published + 1 >= self.warmup
+    /// Whether `f`, the next published frame, needs a process sample: it
+    /// opens the window, or is the first inside it, or [`SAMPLE_EVERY_NS`]
+    /// has passed since the last sample.
+    pub fn wants_sample(&self, f: &PublishedFrame) -> bool {
+        let n = self.published + 1;
+        n == self.warmup
+            || n == self.warmup + 1
+            || (n > self.warmup
+                && f.published_ns.saturating_sub(self.last_sampled_ns) >= SAMPLE_EVERY_NS)
     }
 
     /// A frame was published; `sample` is this process now, when
     /// [`wants_sample`](Self::wants_sample) said so.
     pub fn on_published(&mut self, f: &PublishedFrame, sample: Option<ProcessSample>) {
         self.published += 1;
+        if sample.is_some() {
+            self.last_sampled_ns = f.published_ns;
+        }
         if self.published == self.warmup {
             self.window = sample;
             self.first_measured_seq = Some(f.scan_seq + 1);
@@ -342,20 +360,19 @@ mod tests {
     fn the_window_opens_at_the_warmup_and_counts_only_after_it() {
         let mut m = Measurement::new("t".into(), (320, 240), 2, 2);
         let mut wants = Vec::new();
-        for (i, cpu) in [(0u64, 0u64), (1, 10), (2, 20), (3, 30)] {
-            wants.push(m.wants_sample());
-            let s = m
-                .wants_sample()
-                .then(|| sample(cpu * 1_000_000, i * 100_000_000));
-            m.on_published(
-                &frame(i, i * 100, i * 100 + 1_000_000, i * 100 + 3_000_000),
-                s,
-            );
+        // Frames 0.6 s apart: sampled at the warm-up, the next frame, then
+        // once a second.
+        for i in 0..6u64 {
+            let t = i * 600_000_000;
+            let f = frame(i, t, t + 1_000_000, t + 3_000_000);
+            let want = m.wants_sample(&f);
+            wants.push(want);
+            m.on_published(&f, want.then(|| sample(i * 60_000_000, t)));
         }
-        assert_eq!(wants, [false, true, true, true]);
+        assert_eq!(wants, [false, true, true, false, true, false]);
         let summary = Summary::default();
-        // Frame 1 opened the window: only scans 2 and 3 are measured.
-        let lines: Vec<String> = (0..4)
+        // Frame 1 opened the window: scans 2 to 5 are measured.
+        let lines: Vec<String> = (0..6)
             .map(|s| format!("seq={s} scan={s} latency_ms={}", 4.0 + s as f64))
             .collect();
         let out = RunOutput {
@@ -367,11 +384,12 @@ mod tests {
             mcap_bytes: None,
         };
         let f = m.finish(out).unwrap();
-        assert_eq!(f.scans_measured, 2);
-        assert_eq!((f.subscriber_p50_ms, f.subscriber_p99_ms), (6.0, 7.0));
-        // 20 ms of CPU over 200 ms of wall time.
+        assert_eq!(f.scans_measured, 4);
+        assert_eq!((f.subscriber_p50_ms, f.subscriber_p99_ms), (7.0, 9.0));
+        // The window: frame 1 to frame 4, 180 ms of CPU over 1.8 s.
         assert!((f.cpu_pct - 10.0).abs() < 1e-9, "{}", f.cpu_pct);
-        assert_eq!((f.wait_p50_ms, f.own_p50_ms), (1.0, 5.0));
+        assert!((f.window_s - 1.8).abs() < 1e-9, "{}", f.window_s);
+        assert_eq!((f.wait_p50_ms, f.own_p50_ms), (1.0, 6.0));
         assert_eq!(f.publish_p99_ms, 3.0);
     }
 
@@ -397,6 +415,7 @@ mod tests {
         let mut m = Measurement::new("t".into(), (320, 240), 1, 1);
         m.on_published(&frame(0, 0, 0, 0), Some(sample(0, 0)));
         m.on_published(&frame(1, 0, 0, 0), Some(sample(0, 1)));
+        assert!(!m.wants_sample(&frame(2, 0, 0, 1)));
         assert!(matches!(
             m.finish(out(&[])),
             Err(MeasureError::TooFewReceived {

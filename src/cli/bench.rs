@@ -258,7 +258,7 @@ fn bench(args: &Args, work: &Path) -> anyhow::Result<Figures> {
         .context("starting the pipeline thread")?;
     for ev in rx.iter() {
         if let PipelineEvent::Published(f) = ev {
-            let sample = if measurement.wants_sample() {
+            let sample = if measurement.wants_sample(&f) {
                 Some(ProcessSample::now()?)
             } else {
                 None
