@@ -17,6 +17,7 @@ pub mod latency_capture;
 pub mod notify;
 pub mod pipeline;
 pub mod plot;
+pub mod run_report;
 pub mod subscribe;
 pub mod supervisor;
 pub mod transport;

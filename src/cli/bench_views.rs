@@ -12,7 +12,6 @@ use std::time::Duration;
 
 use anyhow::Context;
 use hydraview::subscribe::{layer_checksum, ViewSubscriber};
-use hydraview::sync::SyncStatus;
 
 /// How long a camera waits for its next view before the process ends.
 const QUIET: Duration = Duration::from_secs(4);
@@ -68,9 +67,7 @@ fn camera_loop(camera: usize, sub: &ViewSubscriber) -> anyhow::Result<()> {
             .depth
             .map_or(0, |d| d.iter().filter(|z| **z > 0.0).count());
         let status = match h.camera.sync_status() {
-            Some(SyncStatus::Fresh) => "fresh",
-            Some(SyncStatus::Late) => "late",
-            Some(SyncStatus::Missing) => "missing",
+            Some(s) => s.name(),
             None => anyhow::bail!(
                 "camera {camera} view {}: status {}",
                 h.sequence,

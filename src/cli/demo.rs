@@ -17,7 +17,6 @@
 //!   chosen JPEGs, camera_info, `/tf_static`, sync decisions), for
 //!   Foxglove, Lichtblick, `ros2 bag` or `rosbags` (`--no-mcap` skips it).
 
-use std::fmt::Write as _;
 use std::io::{BufRead, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -28,12 +27,13 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use hydraview::pipeline::{
     self, CameraSource, LidarSource, McapConfig, PipelineConfig, PipelineEvent, PublishedFrame,
-    ReplayRate, Summary,
+    ReplayRate,
 };
 use hydraview::rig::Rig;
 use hydraview::sync::SyncStatus;
 
-use hydraview::plot::sync_gaps::{render_png, Series};
+use hydraview::plot::sync_gaps::render_png;
+use hydraview::run_report;
 
 /// Arguments of `hydraview demo`.
 #[derive(clap::Args, Debug)]
@@ -185,12 +185,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => Vec::new(),
     };
 
-    write_sync_csv(&out.join("sync.csv"), &rig, &frames, clock)?;
-    write_plot(&out.join("sync_gaps.png"), &rig, &frames)?;
-    let report = latency_report(&summary, &view_lines);
+    let write = |name: &str, bytes: &[u8]| {
+        let path = out.join(name);
+        std::fs::write(&path, bytes).with_context(|| format!("writing {}", path.display()))
+    };
+    write(
+        "sync.csv",
+        run_report::sync_csv(&rig, &frames, clock).as_bytes(),
+    )?;
+    write(
+        "sync_gaps.png",
+        &render_png(&run_report::gap_series(&rig, &frames))?,
+    )?;
+    let subscriber = run_report::subscriber_latency(&view_lines);
+    let report = run_report::latency_text(&summary, &subscriber);
     std::fs::write(out.join("latency.txt"), &report)
         .with_context(|| format!("writing {}", out.join("latency.txt").display()))?;
-    write_latency_csv(&out.join("latency.csv"), &summary, &view_lines)?;
+    write(
+        "latency.csv",
+        run_report::latency_csv(&summary, &subscriber).as_bytes(),
+    )?;
     eprint!("{report}");
     eprintln!(
         "demo: {} fused frames published, {} received by the subscriber; output in {}",
@@ -339,142 +353,4 @@ fn finish_viewer(
         writeln!(f, "{l}")?;
     }
     Ok(lines)
-}
-
-fn status_name(s: SyncStatus) -> &'static str {
-    match s {
-        SyncStatus::Fresh => "fresh",
-        SyncStatus::Late => "late",
-        SyncStatus::Missing => "missing",
-    }
-}
-
-fn write_sync_csv(
-    path: &Path,
-    rig: &Rig,
-    frames: &[PublishedFrame],
-    clock: Option<(u64, u64)>,
-) -> anyhow::Result<()> {
-    let mut s = String::from(
-        "scan_seq,camera,name,target_ns,frame_seq,frame_time_ns,recording_frame_ns,gap_ms,threshold_ms,status\n",
-    );
-    for f in frames {
-        for d in &f.decisions {
-            let name = rig.cameras.get(d.camera).map_or("?", |c| c.name.as_str());
-            let (seq, t, rec) = match d.frame {
-                Some(fr) => {
-                    let rec = clock.map_or(String::new(), |(origin, start)| {
-                        (i128::from(fr.time_ns) - i128::from(start) + i128::from(origin))
-                            .to_string()
-                    });
-                    (fr.seq.to_string(), fr.time_ns.to_string(), rec)
-                }
-                None => (String::new(), String::new(), String::new()),
-            };
-            writeln!(
-                s,
-                "{},{},{},{},{},{},{},{:.3},{:.3},{}",
-                f.scan_seq,
-                d.camera,
-                name,
-                d.target_ns,
-                seq,
-                t,
-                rec,
-                d.gap_ns as f64 / 1e6,
-                d.threshold_ns as f64 / 1e6,
-                status_name(d.status)
-            )?;
-        }
-    }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
-}
-
-fn write_plot(path: &Path, rig: &Rig, frames: &[PublishedFrame]) -> anyhow::Result<()> {
-    let series: Vec<Series> = (0..rig.cameras.len())
-        .map(|c| {
-            let ds: Vec<_> = frames
-                .iter()
-                .enumerate()
-                .filter_map(|(i, f)| f.decisions.iter().find(|d| d.camera == c).map(|d| (i, d)))
-                .collect();
-            let thr = ds.iter().map(|(_, d)| d.threshold_ns as f64).sum::<f64>()
-                / ds.len().max(1) as f64
-                / 1e6;
-            Series {
-                name: rig.cameras[c].name.clone(),
-                points: ds
-                    .iter()
-                    .filter(|(_, d)| d.frame.is_some())
-                    .map(|(i, d)| (*i as f64, d.gap_ns as f64 / 1e6))
-                    .collect(),
-                threshold_ms: thr,
-            }
-        })
-        .collect();
-    let png = render_png(&series)?;
-    std::fs::write(path, png).with_context(|| format!("writing {}", path.display()))
-}
-
-/// `latency_ms=` of each viewer line.
-fn viewer_latencies_ns(lines: &[String]) -> Vec<u64> {
-    lines
-        .iter()
-        .filter_map(|l| {
-            let v = l
-                .split_whitespace()
-                .find_map(|w| w.strip_prefix("latency_ms="))?;
-            v.parse::<f64>().ok().map(|ms| (ms * 1e6) as u64)
-        })
-        .collect()
-}
-
-fn latency_report(summary: &Summary, lines: &[String]) -> String {
-    let mut s = String::from("latency (daemon stages, from the scan's last point):\n");
-    for (stage, l) in &summary.stages {
-        let _ = writeln!(s, "  {:<16} {l}", stage.name());
-    }
-    let mut h = pipeline::Histogram::default();
-    for v in viewer_latencies_ns(lines) {
-        h.record(v);
-    }
-    let _ = writeln!(s, "  {:<16} {}", "subscriber", h.summary());
-    let c = summary.counters;
-    let _ = writeln!(
-        s,
-        "counters: packets {} scans {} published {} fresh {} late {} missing {} dropped (scans {}, jobs {}, frames {}) decode errors {}",
-        c.packets, c.scans, c.published, c.fresh, c.late, c.missing, c.scans_dropped,
-        c.jobs_dropped, c.frames_dropped, c.decode_errors
-    );
-    let _ = writeln!(
-        s,
-        "shared memory of the publishers: {:.1} MB",
-        summary.shared_memory_bytes as f64 / 1e6
-    );
-    s
-}
-
-fn write_latency_csv(path: &Path, summary: &Summary, lines: &[String]) -> anyhow::Result<()> {
-    let mut s = String::from("stage,count,p50_ms,p99_ms,max_ms\n");
-    let mut rows: Vec<(String, pipeline::LatencySummary)> = summary
-        .stages
-        .iter()
-        .map(|(st, l)| (st.name().to_owned(), *l))
-        .collect();
-    let mut h = pipeline::Histogram::default();
-    for v in viewer_latencies_ns(lines) {
-        h.record(v);
-    }
-    rows.push(("subscriber".to_owned(), h.summary()));
-    for (name, l) in rows {
-        writeln!(
-            s,
-            "{name},{},{:.3},{:.3},{:.3}",
-            l.count,
-            l.p50_ns as f64 / 1e6,
-            l.p99_ns as f64 / 1e6,
-            l.max_ns as f64 / 1e6
-        )?;
-    }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
 }

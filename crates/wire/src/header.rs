@@ -56,6 +56,16 @@ impl SyncStatus {
         self as u32
     }
 
+    /// Its lower-case name (`fresh`, `late`, `missing`), as logs, CSV
+    /// files and the subscriber lines spell it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            SyncStatus::Fresh => "fresh",
+            SyncStatus::Late => "late",
+            SyncStatus::Missing => "missing",
+        }
+    }
+
     /// The status of a wire code, `None` for an unknown value.
     pub const fn from_code(code: u32) -> Option<SyncStatus> {
         match code {
