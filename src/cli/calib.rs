@@ -48,7 +48,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         CalibCommand::Project { rig, points, out } => project(&rig, &points, &out),
         CalibCommand::Intrinsics(a) => super::calib_intrinsics::run(a),
-        CalibCommand::Extrinsics(a) => super::calib_extrinsics::run(a),
+        CalibCommand::Extrinsics(a) => match &a.recording {
+            Some(dir) => super::calib_extrinsics_recording::run(dir, &a),
+            None => super::calib_extrinsics::run(a),
+        },
         CalibCommand::Check(a) => super::calib_check::run(a),
         CalibCommand::Latency(a) => super::calib_latency::run_latency(a),
         CalibCommand::Timecode(a) => super::calib_latency::run_timecode(a),

@@ -186,11 +186,9 @@ pub(crate) fn board_size(text: &str) -> anyhow::Result<[f64; 2]> {
     Ok(size)
 }
 
-/// Runs the command.
+/// Runs the command on single pictures (`--recording` is
+/// `calib_extrinsics_recording`'s, chosen by the `calib` dispatcher).
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if let Some(dir) = &args.recording {
-        return crate::cli::calib_extrinsics_recording::run(dir, &args);
-    }
     let rig = args.rig.as_deref().map(Rig::load).transpose()?;
     let camera = match (&rig, &args.camera) {
         (Some(r), Some(name)) => Some(

@@ -16,7 +16,7 @@ use ego_motion::MotionSample;
 use lidar_odometry::{Odometry, OdometryError};
 use velodyne::Point;
 
-use super::ego_input::MotionSlot;
+use super::motion_status::MotionSlot;
 
 /// Samples waiting for the core task: a few seconds of scans, far more
 /// than it ever leaves there (it drains every ≤ 50 ms).

@@ -2,8 +2,8 @@
 //! MCAP recording's queued and dropped messages and where exported stamps
 //! come from (with the GPS state), for the STATUS line.
 
-use super::ego_input::MotionStatus;
 use super::gps_time::TimeStatus;
+use super::motion_status::MotionStatus;
 use super::stats::Counters;
 
 /// The outputs' part of a heartbeat.

@@ -13,9 +13,10 @@ use velodyne::udp::monotonic_ns;
 
 use super::channels::{bounded, DropSender, Overflow};
 use super::core::PipelineCore;
-use super::ego_input::{EgoInputs, InputSource, MotionInputKind, MotionSlot};
+use super::ego_input::{EgoInputs, InputSource};
 use super::fuse_stage::{open_transport, FuseSetup, FuseStage};
 use super::messages::FrameMsg;
+use super::motion_status::{MotionInputKind, MotionSlot};
 use super::odometry_worker::OdometryWorker;
 use super::outputs::Outputs;
 use super::realtime::CoreTask;

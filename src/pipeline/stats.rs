@@ -319,7 +319,7 @@ pub struct PipelineStats {
     per_camera_frames: Vec<AtomicU64>,
     /// The real-time shell's ego-motion state, for the heartbeat (set once
     /// at start when an input or the estimator is configured).
-    motion: std::sync::OnceLock<Arc<super::ego_input::MotionSlot>>,
+    motion: std::sync::OnceLock<Arc<super::motion_status::MotionSlot>>,
 }
 
 impl PipelineStats {
@@ -337,12 +337,12 @@ impl PipelineStats {
     }
 
     /// Where the heartbeat reads the ego-motion state from.
-    pub(super) fn set_motion(&self, slot: Arc<super::ego_input::MotionSlot>) {
+    pub(super) fn set_motion(&self, slot: Arc<super::motion_status::MotionSlot>) {
         let _ = self.motion.set(slot);
     }
 
     /// The ego-motion part of the STATUS line at `now_ns`, if configured.
-    pub fn motion_status(&self, now_ns: u64) -> Option<super::ego_input::MotionStatus> {
+    pub fn motion_status(&self, now_ns: u64) -> Option<super::motion_status::MotionStatus> {
         self.motion.get().and_then(|m| m.status(now_ns))
     }
 
