@@ -67,6 +67,9 @@ pub struct Figures {
     pub own_max_ms: f64,
     /// The pipeline's per-stage histograms over the whole run.
     pub stages: Vec<(crate::pipeline::Stage, crate::pipeline::LatencySummary)>,
+    /// CPU per thread name over the window, % of one core, largest first
+    /// (threads that ended inside the window are missing).
+    pub cpu_threads: Vec<(String, f64)>,
     /// CPU of the whole process over the window, % of one core.
     pub cpu_pct: f64,
     /// … of which the pcap replay sender (the stand-in for the sensor).
@@ -206,6 +209,15 @@ fn table(f: &Figures) -> String {
         ),
         "",
     );
+    if !f.cpu_threads.is_empty() {
+        let parts: Vec<String> = f
+            .cpu_threads
+            .iter()
+            .filter(|(_, pct)| *pct >= 0.05)
+            .map(|(name, pct)| format!("{name} {pct:.1}"))
+            .collect();
+        s += &row("… per thread, %", parts.join(", "), "");
+    }
     s += &row(
         "CPU without the pcap replay sender",
         format!("{:.1} %", f.cpu_pct - f.cpu_sources_pct),

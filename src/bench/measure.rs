@@ -210,6 +210,17 @@ impl Measurement {
                 .saturating_sub(w0.threads.cpu_ns_named(names));
             100.0 * ns as f64 / wall
         };
+        let before = w0.threads.by_name();
+        let mut cpu_threads: Vec<(String, f64)> = w1
+            .threads
+            .by_name()
+            .into_iter()
+            .map(|(name, ns)| {
+                let spent = ns.saturating_sub(before.get(name).copied().unwrap_or(0));
+                (name.to_owned(), 100.0 * spent as f64 / wall)
+            })
+            .collect();
+        cpu_threads.sort_by(|a, b| b.1.total_cmp(&a.1));
         let summary = out.summary;
         let mcap_mb_s = out.mcap_bytes.map_or(0.0, |bytes| {
             bytes as f64 / 1e6 / (summary.elapsed_ns.max(1) as f64 / 1e9)
@@ -263,6 +274,7 @@ impl Measurement {
             own_p99_ms: percentile(&mut own_ms, 99.0),
             own_max_ms: percentile(&mut own_ms, 100.0),
             stages: summary.stages.clone(),
+            cpu_threads,
             cpu_pct: 100.0 * w1.cpu.cpu_ns.saturating_sub(w0.cpu.cpu_ns) as f64 / wall,
             cpu_sources_pct: threads_pct(&SOURCE_THREADS),
             cpu_recorder_pct: threads_pct(&RECORDER_THREADS),
@@ -350,9 +362,15 @@ mod tests {
     }
 
     fn sample(cpu_ns: u64, wall_ns: u64) -> ProcessSample {
+        // Two threads of one name share the CPU 1:1, a third takes as much.
+        let threads = ["hv-a", "hv-a", "hv-b"]
+            .iter()
+            .zip([cpu_ns / 4, cpu_ns / 4, cpu_ns / 2])
+            .map(|(n, ns)| (n.to_string(), ns))
+            .collect();
         ProcessSample {
             cpu: CpuSample { cpu_ns, wall_ns },
-            threads: ThreadTimes::default(),
+            threads: ThreadTimes::from_threads(threads),
         }
     }
 
@@ -389,6 +407,12 @@ mod tests {
         // The window: frame 1 to frame 4, 180 ms of CPU over 1.8 s.
         assert!((f.cpu_pct - 10.0).abs() < 1e-9, "{}", f.cpu_pct);
         assert!((f.window_s - 1.8).abs() < 1e-9, "{}", f.window_s);
+        let names: Vec<&str> = f.cpu_threads.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["hv-a", "hv-b"]);
+        assert!(f
+            .cpu_threads
+            .iter()
+            .all(|(_, pct)| (pct - 5.0).abs() < 1e-9));
         assert_eq!((f.wait_p50_ms, f.own_p50_ms), (1.0, 6.0));
         assert_eq!(f.publish_p99_ms, 3.0);
     }

@@ -97,6 +97,21 @@ impl ThreadTimes {
         ThreadTimes { threads }
     }
 
+    /// Times given as `(thread name, CPU ns)`, as [`now`](Self::now) reads
+    /// them (for figures computed from a record, and tests).
+    pub fn from_threads(threads: Vec<(String, u64)>) -> ThreadTimes {
+        ThreadTimes { threads }
+    }
+
+    /// CPU time per thread name (threads of one name summed), by name.
+    pub fn by_name(&self) -> std::collections::BTreeMap<&str, u64> {
+        let mut out = std::collections::BTreeMap::new();
+        for (n, ns) in &self.threads {
+            *out.entry(n.as_str()).or_insert(0) += ns;
+        }
+        out
+    }
+
     /// Summed CPU time of the threads whose name is in `names`.
     pub fn cpu_ns_named(&self, names: &[&str]) -> u64 {
         self.threads
