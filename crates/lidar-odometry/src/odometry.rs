@@ -35,6 +35,8 @@ pub struct OdometryBuilder {
     max_speed_mps: f64,
     max_rate_radps: f64,
     deskew: bool,
+    degenerate_share: f64,
+    start_search_mps: f64,
 }
 
 impl Default for OdometryBuilder {
@@ -53,6 +55,8 @@ impl Default for OdometryBuilder {
             max_speed_mps: 80.0,
             max_rate_radps: 3.0,
             deskew: true,
+            degenerate_share: 0.02,
+            start_search_mps: 40.0,
         }
     }
 }
@@ -143,6 +147,30 @@ impl OdometryBuilder {
         self
     }
 
+    /// A translation direction whose share of the registration's
+    /// information (rotation left free; about 1/3 each in a room) is below
+    /// this keeps the constant-velocity prediction (Zhang et al.'s
+    /// degeneracy-aware update), in [0, 0.3]; 0 turns it off. Default
+    /// 0.02: the simulated street, a corridor with parked cars, gives
+    /// 0.09–0.12 along it; a bare corridor (walls and floor only) below
+    /// 0.005.
+    pub fn degenerate_share(mut self, share: f64) -> Self {
+        self.degenerate_share = clamp(share, 0.0, 0.3, self.degenerate_share);
+        self
+    }
+
+    /// Speed up to which the map's second scan, registered without a
+    /// prediction, is searched for along the sensor's forward axis and the
+    /// weakest direction (whole voxels either way, each start registered
+    /// and the best fit kept), m/s, in [0, 100]. Default 40 m/s (4 m
+    /// between two scans at 10 Hz); 0 registers from the standing start
+    /// only, the behaviour before, which at 20 m/s on a street locks onto
+    /// a zero speed along it.
+    pub fn start_search_mps(mut self, mps: f64) -> Self {
+        self.start_search_mps = clamp(mps, 0.0, 100.0, self.start_search_mps);
+        self
+    }
+
     /// The estimator, with an empty map.
     pub fn build(self) -> Odometry {
         let max_range_m = self.max_range_m.max(self.min_range_m + 0.1);
@@ -183,6 +211,17 @@ pub struct RegistrationStats {
     pub threshold_m: f64,
     /// Points in the map afterwards.
     pub map_points: usize,
+    /// The share of the translation's information (rotation left free) in
+    /// its weakest direction, in [0, 1/3]: about 1/3 when the matches pin
+    /// every direction alike, near 0 along a corridor with nothing across
+    /// it.
+    pub weakest_share: f64,
+    /// That direction, a unit vector in the LiDAR frame at the scan's end.
+    pub weakest_direction: [f64; 3],
+    /// Directions (0 to 3) whose share was below the builder's
+    /// `degenerate_share`: along them the estimate kept the
+    /// constant-velocity prediction instead of the registration's answer.
+    pub degenerate: usize,
 }
 
 #[derive(Default)]
@@ -337,15 +376,34 @@ impl Odometry {
             // fraction of a voxel: 8 voxels hold every neighbour within
             // half a voxel, at a third of the 27's cost.
             wide: self.bootstrap.is_some(),
+            // Without a prediction there is nothing to keep.
+            degenerate_share: if self.bootstrap.is_some() {
+                0.0
+            } else {
+                c.degenerate_share
+            },
         };
-        let result = icp::register(
-            &s.source,
-            &self.map,
-            guess,
-            &params,
-            &mut s.moved,
-            &mut s.matches,
-        )
+        let result = if self.bootstrap.is_some() {
+            icp::register_searching(
+                &s.source,
+                &self.map,
+                guess,
+                &params,
+                c.start_search_mps * dt,
+                c.voxel_m,
+                &mut s.moved,
+                &mut s.matches,
+            )
+        } else {
+            icp::register(
+                &s.source,
+                &self.map,
+                guess,
+                &params,
+                &mut s.moved,
+                &mut s.matches,
+            )
+        }
         .map_err(|e| match e {
             IcpFailure::TooFewMatches { matched } => OdometryError::NoOverlap {
                 matched,
@@ -409,6 +467,12 @@ impl Odometry {
             matched: result.matched,
             threshold_m: params.max_distance,
             map_points: self.map.len(),
+            weakest_share: result.information.shares[0],
+            degenerate: result.degenerate,
+            weakest_direction: {
+                let d = pose.rotation.inverse() * result.information.directions[0];
+                [d.x, d.y, d.z]
+            },
         };
         Ok(MotionSample {
             stamp_ns: end_ns,
