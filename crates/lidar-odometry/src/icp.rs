@@ -36,7 +36,8 @@ pub(crate) struct IcpResult {
 }
 
 /// The translation's information in the Gauss-Newton Hessian `H = JᵀWJ`
-/// of the last iteration, with the rotation left free (the Schur
+/// of the last iteration's point-to-plane matches, with the rotation left
+/// free (the Schur
 /// complement `H_tt − H_tr H_rr⁻¹ H_rt`): its eigenvalues are how strongly
 /// the matches resist a shift along each eigenvector once the rotation has
 /// adapted. Shares of its trace, so that the figure does not depend on the
@@ -156,6 +157,11 @@ pub(crate) fn register(
         let centre = pose.translation.vector;
         let mut jtj = Matrix6::<f64>::zeros();
         let mut jtr = Vector6::<f64>::zeros();
+        // The point-to-plane part alone, for the degeneracy test: a match
+        // without a normal constrains every direction, but on the ground
+        // those are mostly the rings that move with the sensor, the very
+        // pull towards standing still the test is there to catch.
+        let mut planes = Matrix6::<f64>::zeros();
         for (i, q) in matches.iter() {
             let p = &moved[*i];
             let r = p - q.p;
@@ -177,11 +183,13 @@ pub(crate) fn register(
                 let w = weight(rn * rn);
                 let pn = arm.cross(&q.n);
                 let j = Vector6::new(q.n.x, q.n.y, q.n.z, pn.x, pn.y, pn.z);
-                jtj += j * j.transpose() * w;
+                let h = j * j.transpose() * w;
+                jtj += h;
+                planes += h;
                 jtr += j * (rn * w);
             }
         }
-        information = TranslationInformation::of(&jtj).unwrap_or_default();
+        information = TranslationInformation::of(&planes).unwrap_or_default();
         // Holding the update at zero along the weak directions: a stiff
         // penalty on the step's component along each (the constrained
         // solution of Zhang et al. as its weight grows), which keeps the

@@ -55,7 +55,7 @@ impl Default for OdometryBuilder {
             max_speed_mps: 80.0,
             max_rate_radps: 3.0,
             deskew: true,
-            degenerate_share: 0.02,
+            degenerate_share: 0.01,
             start_search_mps: 40.0,
         }
     }
@@ -151,16 +151,17 @@ impl OdometryBuilder {
     /// information (rotation left free; about 1/3 each in a room) is below
     /// this keeps the constant-velocity prediction (Zhang et al.'s
     /// degeneracy-aware update), in [0, 0.3]; 0 turns it off. Default
-    /// 0.02: the simulated street, a corridor with parked cars, gives
-    /// 0.09–0.12 along it; a bare corridor (walls and floor only) below
-    /// 0.005.
+    /// 0.01 (of the point-to-plane matches' information): the simulated
+    /// street, a corridor with parked cars, gives 0.08–0.12 along it; a
+    /// bare corridor (walls, floor, ceiling; 1 cm range noise) 0.004–0.007,
+    /// what the normals' noise alone gives.
     pub fn degenerate_share(mut self, share: f64) -> Self {
         self.degenerate_share = clamp(share, 0.0, 0.3, self.degenerate_share);
         self
     }
 
     /// Speed up to which the map's second scan, registered without a
-    /// prediction, is searched for along the sensor's forward axis and the
+    /// prediction (no twist set with [`Odometry::set_twist`]), is searched for along the sensor's forward axis and the
     /// weakest direction (whole voxels either way, each start registered
     /// and the best fit kept), m/s, in [0, 100]. Default 40 m/s (4 m
     /// between two scans at 10 Hz); 0 registers from the standing start
@@ -366,6 +367,8 @@ impl Odometry {
         let dt = (end_ns - last.end_ns) as f64 * 1e-9;
         let guess = last.pose * self.twist.displacement(dt);
         let sigma = self.threshold.sigma();
+        // The map's second scan has no prediction unless a twist was set.
+        let searching = self.bootstrap.is_some() && self.twist == Twist::ZERO;
         let params = IcpParams {
             max_distance: 3.0 * sigma,
             kernel: sigma / 3.0,
@@ -376,14 +379,11 @@ impl Odometry {
             // fraction of a voxel: 8 voxels hold every neighbour within
             // half a voxel, at a third of the 27's cost.
             wide: self.bootstrap.is_some(),
-            // Without a prediction there is nothing to keep.
-            degenerate_share: if self.bootstrap.is_some() {
-                0.0
-            } else {
-                c.degenerate_share
-            },
+            // Without a prediction (a standing start) there is nothing to
+            // keep: the start is searched for instead.
+            degenerate_share: if searching { 0.0 } else { c.degenerate_share },
         };
-        let result = if self.bootstrap.is_some() {
+        let result = if searching {
             icp::register_searching(
                 &s.source,
                 &self.map,

@@ -157,3 +157,108 @@ fn a_long_gap_starts_a_new_map() {
     ));
     odo.register(&d.scan(&room, 22)).unwrap();
 }
+
+/// A corridor 600 m × 20 m (its ends beyond the sensor's 100 m): walls,
+/// floor and ceiling only, or with a car-sized box every `every_m` along
+/// each side (None: bare).
+fn corridor(every_m: Option<f64>) -> Room {
+    let mut room = Room::hall(600.0, 20.0);
+    room.pillars.clear();
+    if let Some(step) = every_m {
+        let mut x = -300.0;
+        let mut k = 0;
+        while x < 300.0 {
+            for side in [-1.0, 1.0] {
+                let y = side * (7.5 + 0.5 * f64::from(k % 3));
+                let x = x + side * 2.0;
+                room.pillars.push(room::Aabb {
+                    min: [x - 2.2, y - 0.9, 0.0],
+                    max: [x + 2.2, y + 0.9, 1.5],
+                });
+            }
+            x += step;
+            k += 1;
+        }
+    }
+    room
+}
+
+/// Registers `scans` revolutions of `d` through `room` with `odo`, the
+/// twist set to `seed` after the first; per sample (|v − v_true| m/s,
+/// stats).
+fn run(
+    odo: &mut Odometry,
+    room: &Room,
+    d: &mut Drive,
+    scans: u64,
+    seed: Option<ego_motion::Twist>,
+) -> Vec<(f64, lidar_odometry::RegistrationStats)> {
+    let mut out = Vec::new();
+    for k in 0..scans {
+        let scan = d.scan(room, k);
+        match odo.register(&scan) {
+            Ok(s) => {
+                let ev = (s.twist.linear_mps - d.twist.linear_mps).norm();
+                eprintln!(
+                    "scan {k}: v {:.3?} err {ev:.3} m/s {:?}",
+                    s.twist.linear_mps.as_slice(),
+                    odo.stats()
+                );
+                out.push((ev, odo.stats()));
+            }
+            Err(OdometryError::NoMotionYet { .. }) if k == 0 => {
+                if let Some(t) = seed {
+                    odo.set_twist(t);
+                }
+            }
+            Err(e) => panic!("scan {k}: {e}"),
+        }
+    }
+    out
+}
+
+#[test]
+fn sparse_corridor_at_20_mps_from_a_standing_start() {
+    // 2 m between two scans, a parked car every 9 m, turning: the start
+    // is searched for (this simulator's scans the estimator before the
+    // search also got right; the street of `hydraview sim`, where it did
+    // not, is tests/motion_compensation.rs in the root crate).
+    let room = corridor(Some(9.0));
+    for seed in [21, 22] {
+        let mut d = Drive::new(-100.0, -4.0, 20.0, 0.3, seed);
+        let errors = run(&mut Odometry::builder().build(), &room, &mut d, 12, None);
+        let worst = errors.iter().map(|e| e.0).fold(0.0, f64::max);
+        eprintln!("sparse corridor seed {seed}: worst {worst:.3} m/s");
+        assert_eq!(errors.len(), 11);
+        // Looser than the hall's: one car end every few metres is all
+        // that pins the speed here (measured ≤ 0.65 m/s).
+        assert!(worst < 1.0, "speed error {worst} m/s");
+        assert!(
+            errors.iter().all(|e| e.1.degenerate == 0),
+            "observed, not held"
+        );
+    }
+}
+
+#[test]
+fn bare_corridor_is_degenerate_and_keeps_the_prediction() {
+    let room = corridor(None);
+    let mut d = Drive::new(-100.0, -4.0, 15.0, 0.0, 23);
+    let truth = d.twist;
+    let mut odo = Odometry::builder().build();
+    let samples = run(&mut odo, &room, &mut d, 10, Some(truth));
+    assert_eq!(samples.len(), 9);
+    for (err, stats) in &samples {
+        assert!(stats.degenerate >= 1, "{stats:?}");
+        assert!(stats.weakest_share < 0.02, "{stats:?}");
+        assert!(stats.weakest_direction[0].abs() > 0.95, "{stats:?}");
+        assert!(*err < TOL_MPS, "speed error {err} m/s");
+    }
+
+    let mut d = Drive::new(-100.0, -4.0, 15.0, 0.0, 23);
+    let mut free = Odometry::builder().degenerate_share(0.0).build();
+    let old = run(&mut free, &room, &mut d, 10, Some(truth));
+    let old_worst = old.iter().map(|e| e.0).fold(0.0, f64::max);
+    eprintln!("bare corridor, every direction updated: worst {old_worst:.3} m/s");
+    assert!(old_worst > 5.0, "the held update is what keeps it");
+}
