@@ -238,7 +238,8 @@ pub(crate) fn register(
 /// that may be several voxels off: the plain registration from `guess`,
 /// then again from `guess` shifted by whole steps of `step_m` up to
 /// `reach_m` either way along the sensor's forward axis and along the
-/// weakest direction of the first result, keeping the result whose scan
+/// weakest direction of the first result (when that is mostly level),
+/// keeping the result whose scan
 /// fits the map best (truncated least squares, [`misfit`]).
 ///
 /// Why: from a guess two voxels off, the nearest map points of the
@@ -257,12 +258,15 @@ pub(crate) fn register_searching(
     matches: &mut Vec<(usize, Surfel)>,
 ) -> Result<IcpResult, IcpFailure> {
     let first = register(source, map, guess, params, moved, matches);
-    let forward = guess.rotation * Vector3::x();
+    // A vehicle moves in the sensor's horizontal plane: searching along
+    // its vertical would only offer the fit a wrong tilt to settle in.
+    let (forward, up) = (guess.rotation * Vector3::x(), guess.rotation * Vector3::z());
     let mut axes = vec![forward];
     if let Ok(r) = &first {
         let weak = r.information.directions[0];
-        if weak.norm() > 0.5 && weak.dot(&forward).abs() < 0.9 {
-            axes.push(weak);
+        let level = weak - up * weak.dot(&up);
+        if level.norm() > 0.7 && level.normalize().dot(&forward).abs() < 0.9 {
+            axes.push(level.normalize());
         }
     }
     let tau = step_m * 0.3;
