@@ -191,3 +191,50 @@ fn a_slow_drive_lands_more_points_on_their_surface_with_the_true_motion_and_the_
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn at_20_mps_turning_the_estimate_corrects_the_view_nearly_as_well_as_the_true_motion() {
+    // The issue's full speed, on the street scene as it is: a corridor
+    // with parked cars, bins, poles and trees. The estimator before the
+    // start search (hydraview 6f5bd33) lost the along-street speed here
+    // (0.6-11 m/s of 20) and its median error stayed near the
+    // uncompensated one; the on-surface share did not show it.
+    let dir = scratch("fast");
+    let scene = street(20.0, 0.3);
+    simulate(&scene, 0.25, &dir, 1.0, 1);
+    let options = EvalOptions {
+        point_stride: 2,
+        edge_px: 1,
+        ..EvalOptions::default()
+    };
+    let report = evaluate(&dir, &options).expect("eval");
+    println!("{report}");
+    let median = |mode| {
+        let m = report.overall(mode).expect("measured");
+        assert!(m.judged > 3_000, "{mode:?}: {} judged", m.judged);
+        m.error_quantile(0.5).expect("median")
+    };
+    let (e_off, e_true, e_est) = (
+        median(EvalMode::Off),
+        median(EvalMode::TrueMotion),
+        median(EvalMode::Estimated),
+    );
+    println!(
+        "20 m/s, 0.3 rad/s, quarter-size images: median error {e_off:.3} px off, \
+         {e_true:.3} px true motion, {e_est:.3} px estimated"
+    );
+    assert!(e_true < 0.05, "true motion: {e_true} px");
+    assert!(
+        e_est * 5.0 < e_off,
+        "estimated {e_est} px vs off {e_off} px"
+    );
+    assert!(
+        e_est < e_true + ESTIMATE_MEDIAN_MARGIN_PX,
+        "estimated {e_est} px vs true motion {e_true} px"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// How far the estimate's median error may be above the true motion's at
+/// 20 m/s on quarter-size images (measured: see the test's output).
+const ESTIMATE_MEDIAN_MARGIN_PX: f64 = 0.25;

@@ -184,6 +184,9 @@ pub enum ModeOutcome {
         /// Scans the LiDAR odometry gave a sample for (the estimated
         /// column; 0 in the others).
         estimates: u64,
+        /// Of those, registrations degenerate along a direction (the
+        /// estimate kept its prediction there; estimated column).
+        degenerate: u64,
     },
     /// Not measured, and why.
     NotAvailable(String),
@@ -229,6 +232,7 @@ impl fmt::Display for EvalReport {
                     scans,
                     compensated,
                     estimates,
+                    degenerate,
                 } => {
                     write!(
                         f,
@@ -236,7 +240,11 @@ impl fmt::Display for EvalReport {
                         mode.name()
                     )?;
                     if *mode == EvalMode::Estimated {
-                        write!(f, " ({estimates} scans registered by the LiDAR odometry)")?;
+                        write!(
+                            f,
+                            " ({estimates} scans registered by the LiDAR odometry, {degenerate} \
+                             degenerate)"
+                        )?;
                     }
                     writeln!(f)?;
                     writeln!(
@@ -491,12 +499,16 @@ fn run_mode(
     let mut drain = |core: &mut PipelineCore, judge: &mut Judge<'_>| {
         while let Some(out) = core.poll_output() {
             let sample = match (&out, odometry.as_mut()) {
-                (CoreOutput::Fuse(job), Some(o)) => o.register(&job.scan.points).ok(),
+                (CoreOutput::Fuse(job), Some(o)) => o
+                    .register(&job.scan.points)
+                    .ok()
+                    .map(|s| (s, o.stats().degenerate > 0)),
                 _ => None,
             };
             judge.output(out);
-            if let Some(s) = sample {
+            if let Some((s, degenerate)) = sample {
                 judge.estimates += 1;
+                judge.degenerate += u64::from(degenerate);
                 core.on_ego_motion(s);
             }
         }
@@ -533,6 +545,8 @@ struct Judge<'d> {
     compensated: u64,
     /// Scans the LiDAR odometry gave a sample for (estimated column).
     estimates: u64,
+    /// Of those, degenerate along a direction.
+    degenerate: u64,
     seen: usize,
     counter: usize,
     pixels: Vec<u16>,
@@ -556,6 +570,7 @@ impl<'d> Judge<'d> {
             scans: 0,
             compensated: 0,
             estimates: 0,
+            degenerate: 0,
             seen: 0,
             counter: 0,
             pixels: Vec::new(),
@@ -701,6 +716,7 @@ impl<'d> Judge<'d> {
             scans: self.scans,
             compensated: self.compensated,
             estimates: self.estimates,
+            degenerate: self.degenerate,
         }
     }
 }

@@ -7,6 +7,13 @@
 //! ([`super::ego_input::EgoInputs`]). The estimate is never on the
 //! current scan's latency path: that scan is compensated with the twist of
 //! the scans before it (the constant-velocity model).
+//!
+//! A scan whose registration is degenerate along a direction (a bare
+//! corridor: nothing across it pins the motion along it) still gives a
+//! sample, with the constant-velocity prediction kept along that
+//! direction (`lidar_odometry::RegistrationStats::degenerate`); the worker
+//! says so in the log once per change (and the reminder a minute while it
+//! lasts), since the estimate there is only as good as the speed it had.
 
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -76,6 +83,7 @@ fn run(scans: &Receiver<Vec<Point>>, samples: &Sender<MotionSample>, slot: &Moti
     // A scan that cannot be registered is said once, then a minute later
     // with the count, never once a scan.
     let mut log = sensor_log::SensorLog::default();
+    let mut degeneracy = sensor_log::SensorLog::default();
     while let Ok(points) = scans.recv() {
         let now = std::time::Duration::from_nanos(points.last().map_or(0, |p| p.time_ns));
         match odometry.register(&points) {
@@ -86,6 +94,7 @@ fn run(scans: &Receiver<Vec<Point>>, samples: &Sender<MotionSample>, slot: &Moti
                         tracing::info!("LiDAR odometry: {line}");
                     }
                 }
+                report_degeneracy(&mut degeneracy, &odometry.stats(), now);
                 // Full only if the core task stopped draining: it is
                 // going away.
                 let _ = samples.try_send(sample);
@@ -97,6 +106,37 @@ fn run(scans: &Receiver<Vec<Point>>, samples: &Sender<MotionSample>, slot: &Moti
                 if let Some(line) = log.observe(sensor_log::Condition::Degraded, &reason, now) {
                     tracing::warn!("LiDAR odometry: {line}");
                 }
+            }
+        }
+    }
+}
+
+/// Logs when the registration becomes degenerate along a direction (and
+/// when it is not any more): the reason is the same words every time, so
+/// that a scene that flickers between the two does not log every scan.
+fn report_degeneracy(
+    log: &mut sensor_log::SensorLog,
+    stats: &lidar_odometry::RegistrationStats,
+    now: std::time::Duration,
+) {
+    let condition = if stats.degenerate > 0 {
+        sensor_log::Condition::Degraded
+    } else {
+        sensor_log::Condition::Up
+    };
+    let reason = "the scans do not pin down the motion along a direction (a featureless \
+                  corridor?): the estimate keeps its previous speed along it";
+    if let Some(line) = log.observe(condition, reason, now) {
+        match line.change {
+            sensor_log::Change::Up => {}
+            sensor_log::Change::Back => tracing::info!("LiDAR odometry: {line}"),
+            _ => {
+                let [x, y, z] = stats.weakest_direction;
+                tracing::warn!(
+                    "LiDAR odometry: {line} (weakest direction ({x:.2}, {y:.2}, {z:.2}) in the \
+                     LiDAR frame, {:.2} % of the information)",
+                    stats.weakest_share * 100.0
+                );
             }
         }
     }

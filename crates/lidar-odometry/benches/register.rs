@@ -137,6 +137,26 @@ fn bench(c: &mut Criterion) {
             b.iter_custom(|iters| register_cycling(&scans, iters))
         });
     }
+    // The map's second scan from a standing start (no twist known): the
+    // start searched for along the street, once per map.
+    let scans = drive_scans(false);
+    g.bench_function("vlp16_sim_20mps_start", |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            let mut odo = Odometry::builder().build();
+            for _ in 0..iters {
+                odo.reset();
+                let _ = odo.register(&scans[0]);
+                let t = cpu_now();
+                let r = odo.register(black_box(&scans[1]));
+                total += cpu_now() - t;
+                if let Err(e) = r {
+                    panic!("benchmark start: {e}");
+                }
+            }
+            total
+        })
+    });
     g.finish();
 }
 
