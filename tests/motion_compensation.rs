@@ -238,5 +238,6 @@ fn at_20_mps_turning_the_estimate_corrects_the_view_nearly_as_well_as_the_true_m
 /// How far the estimate's median error may be above the true motion's at
 /// 20 m/s on quarter-size images. Measured (release, seed 1): 1.237 px
 /// off, 0.000 true motion, 0.016 estimated; the estimator before the
-/// start search gave about the uncompensated figure.
+/// start search (main at 6f5bd33, `hydraview eval --stride 2 --edge-px 1`
+/// on the same drive) 1.080 px, which fails both assertions.
 const ESTIMATE_MEDIAN_MARGIN_PX: f32 = 0.1;
