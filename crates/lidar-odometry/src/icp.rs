@@ -37,13 +37,12 @@ pub(crate) struct IcpResult {
 
 /// The translation's information in the Gauss-Newton Hessian `H = JᵀWJ`
 /// of the last iteration's point-to-plane matches, with the rotation left
-/// free (the Schur
-/// complement `H_tt − H_tr H_rr⁻¹ H_rt`): its eigenvalues are how strongly
-/// the matches resist a shift along each eigenvector once the rotation has
-/// adapted. Shares of its trace, so that the figure does not depend on the
-/// number of matches or the kernel's scale: in a room each direction
-/// holds about a third; a corridor's walls and floor leave the axis along
-/// it with almost none (only the objects' faces across it).
+/// free (the Schur complement `H_tt − H_tr H_rr⁻¹ H_rt`): its eigenvalues
+/// are how strongly the matches resist a shift along each eigenvector once
+/// the rotation has adapted. Shares of its trace, so that the figure does
+/// not depend on the number of matches or the kernel's scale: in a room
+/// each direction holds about a third; a corridor's walls and floor leave
+/// the axis along it with almost none (only the objects' faces across it).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub(crate) struct TranslationInformation {
     /// Eigenvalues divided by their sum, ascending.

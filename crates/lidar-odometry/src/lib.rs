@@ -14,7 +14,13 @@
 //!    `normals.rs` for why) and point to point elsewhere, against a local voxel map of the recent scans, from the
 //!    constant-velocity prediction, with correspondences taken within an
 //!    adaptive threshold (three times the RMS of the corrections the
-//!    prediction needed so far),
+//!    prediction needed so far); along a translation direction the
+//!    matches hardly constrain (a corridor's axis) the step is held at zero
+//!    and the prediction kept (Zhang et al.'s degeneracy-aware update,
+//!    reported in [`RegistrationStats::degenerate`]); the map's second
+//!    scan, which has no prediction, is registered from starts shifted
+//!    along the sensor's forward axis too, the best fit kept (at 20 m/s
+//!    the scan is two voxels from a standing start),
 //! 4. added to the map (bounded points per voxel; voxels beyond the range
 //!    around the pose dropped).
 //!
