@@ -78,7 +78,29 @@ impl OdometryWorker {
     }
 }
 
+/// The nice value of the `hv-odometry` thread: the lowest priority.
+///
+/// A registration (2–5 ms a scan) starts when a scan completes, which is
+/// exactly when that scan's fusion and publishing want the CPU; on a
+/// two-core computer at normal priority it delays them (scan end →
+/// subscriber p99 ×1.5 with the estimate on, BENCHMARKS.md). At nice 19 it
+/// still gets every idle cycle, and the pipeline is idle most of the time;
+/// only a saturated machine makes it fall behind, and then its scans are
+/// replaced in the one-slot channel and counted (`estimate_dropped`, on
+/// the STATUS line) rather than the views waiting.
+pub const ODOMETRY_NICE: i32 = 19;
+
+/// Lowers this thread's priority to [`ODOMETRY_NICE`] (Linux: `setpriority`
+/// on a thread id sets that thread alone). A refusal is logged, not fatal.
+fn lower_own_priority() {
+    let tid = rustix::thread::gettid();
+    if let Err(e) = rustix::process::setpriority_process(Some(tid), ODOMETRY_NICE) {
+        tracing::warn!("hv-odometry: could not lower its priority to nice {ODOMETRY_NICE}: {e}");
+    }
+}
+
 fn run(scans: &Receiver<Vec<Point>>, samples: &Sender<MotionSample>, slot: &MotionSlot) {
+    lower_own_priority();
     let mut odometry = Odometry::builder().build();
     // A scan that cannot be registered is said once, then a minute later
     // with the count, never once a scan.
@@ -138,6 +160,57 @@ fn report_degeneracy(
                     stats.weakest_share * 100.0
                 );
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::motion_status::MotionInputKind;
+    use std::time::Duration;
+
+    /// The nice value (field 19) of a `/proc/*/stat` line.
+    fn nice(stat: &str) -> Option<i32> {
+        // After the name: state is field 3, nice field 19.
+        let close = stat.rfind(')')?;
+        stat[close + 1..].split_whitespace().nth(16)?.parse().ok()
+    }
+
+    /// The nice value of this process's thread named `name`.
+    fn nice_of(name: &str) -> Option<i32> {
+        for entry in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
+            let stat = std::fs::read_to_string(entry.path().join("stat")).ok()?;
+            if stat.get(stat.find('(')? + 1..stat.rfind(')')?) == Some(name) {
+                return nice(&stat);
+            }
+        }
+        None
+    }
+
+    fn own_nice() -> Option<i32> {
+        nice(&std::fs::read_to_string("/proc/thread-self/stat").ok()?)
+    }
+
+    #[test]
+    fn the_worker_runs_at_the_lowest_priority() {
+        let before = own_nice();
+        assert!(before.is_some());
+        let slot = MotionSlot::new(MotionInputKind::None, Duration::from_millis(300), true);
+        let mut threads = Vec::new();
+        let (worker, _samples) = OdometryWorker::spawn(slot, &mut threads).unwrap();
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        let mut nice = nice_of("hv-odometry");
+        while nice != Some(ODOMETRY_NICE) && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+            nice = nice_of("hv-odometry");
+        }
+        assert_eq!(nice, Some(ODOMETRY_NICE));
+        // Only that thread: the one that started it keeps its own.
+        assert_eq!(own_nice(), before);
+        drop(worker);
+        for (_, t) in threads {
+            t.join().unwrap();
         }
     }
 }
