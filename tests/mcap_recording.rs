@@ -161,12 +161,25 @@ fn a_killed_daemon_leaves_its_complete_chunks_readable() {
         .spawn()
         .expect("spawn hydraview run");
     // Wait until the recording has flushed some chunks (the writer closes
-    // a chunk at least once a second), then kill without warning.
+    // a chunk at least once a second) and one of them holds a cloud, then
+    // kill without warning. Size alone is not enough: on a loaded machine
+    // a debug daemon records the cameras' 2 MB before its first fused
+    // frame. A cloud's PointField names are plain bytes in an
+    // uncompressed chunk ("intensity" is in no other message or schema);
+    // after the first, one more flush interval lets a complete chunk of
+    // clouds follow it.
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut size = 0;
+    let mut cloud_seen: Option<Instant> = None;
     while Instant::now() < deadline {
         size = std::fs::metadata(&path).map_or(0, |m| m.len());
-        if size > 2_000_000 {
+        if cloud_seen.is_none() && size > 2_000_000 {
+            let bytes = std::fs::read(&path).unwrap_or_default();
+            if bytes.windows(10).any(|w| w == b"intensity\0") {
+                cloud_seen = Some(Instant::now());
+            }
+        }
+        if cloud_seen.is_some_and(|t| t.elapsed() > Duration::from_millis(2500)) {
             break;
         }
         if let Ok(Some(status)) = child.try_wait() {
@@ -180,8 +193,8 @@ fn a_killed_daemon_leaves_its_complete_chunks_readable() {
     child.kill().unwrap(); // SIGKILL
     let _ = child.wait();
     assert!(
-        size > 2_000_000,
-        "the recording did not grow within 60 s ({size} bytes):\n{}",
+        size > 2_000_000 && cloud_seen.is_some(),
+        "the recording did not grow or hold a cloud within 60 s ({size} bytes):\n{}",
         std::fs::read_to_string(dir.join("stderr.log")).unwrap_or_default()
     );
 
