@@ -539,6 +539,7 @@ mod tests {
                 estimates: 40,
                 estimate_failures: 1,
                 estimate_dropped: 2,
+                estimate_degenerate: 0,
             });
         }
         let st = status_of(&v.on_event(&hb, s(2.0)));

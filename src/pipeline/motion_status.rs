@@ -81,6 +81,9 @@ pub struct MotionStatus {
     pub estimate_failures: u64,
     /// Scans not given to it because it was still busy, so far.
     pub estimate_dropped: u64,
+    /// Scans it registered with a direction the scene did not pin down
+    /// (the speed along it kept from before), so far.
+    pub estimate_degenerate: u64,
 }
 
 impl std::fmt::Display for MotionStatus {
@@ -110,6 +113,9 @@ impl std::fmt::Display for MotionStatus {
                     self.estimate_failures, self.estimate_dropped
                 )?;
             }
+            if self.estimate_degenerate > 0 {
+                write!(f, ", {} degenerate", self.estimate_degenerate)?;
+            }
         }
         Ok(())
     }
@@ -127,6 +133,7 @@ pub(super) struct MotionSlot {
     pub estimates: AtomicU64,
     pub estimate_failures: AtomicU64,
     pub estimate_dropped: AtomicU64,
+    pub estimate_degenerate: AtomicU64,
 }
 
 impl MotionSlot {
@@ -140,6 +147,7 @@ impl MotionSlot {
             estimates: AtomicU64::new(0),
             estimate_failures: AtomicU64::new(0),
             estimate_dropped: AtomicU64::new(0),
+            estimate_degenerate: AtomicU64::new(0),
         })
     }
 
@@ -172,6 +180,7 @@ impl MotionSlot {
             estimates: self.estimates.load(Ordering::Relaxed),
             estimate_failures: self.estimate_failures.load(Ordering::Relaxed),
             estimate_dropped: self.estimate_dropped.load(Ordering::Relaxed),
+            estimate_degenerate: self.estimate_degenerate.load(Ordering::Relaxed),
         })
     }
 }
@@ -195,6 +204,11 @@ mod tests {
         assert_eq!(
             slot.status(2_200_000_000).unwrap().to_string(),
             "motion input iceoryx2 stale 1.2 s, estimate 42 scans"
+        );
+        slot.estimate_degenerate.store(3, Ordering::Relaxed);
+        assert_eq!(
+            slot.status(2_200_000_000).unwrap().to_string(),
+            "motion input iceoryx2 stale 1.2 s, estimate 42 scans, 3 degenerate"
         );
         let none = MotionSlot::new(MotionInputKind::None, DEFAULT_STALE_AFTER, false);
         assert!(none.status(0).is_none());

@@ -116,7 +116,11 @@ fn run(scans: &Receiver<Vec<Point>>, samples: &Sender<MotionSample>, slot: &Moti
                         tracing::info!("LiDAR odometry: {line}");
                     }
                 }
-                report_degeneracy(&mut degeneracy, &odometry.stats(), now);
+                let stats = odometry.stats();
+                if stats.degenerate > 0 {
+                    slot.estimate_degenerate.fetch_add(1, Ordering::Relaxed);
+                }
+                report_degeneracy(&mut degeneracy, &stats, now);
                 // Full only if the core task stopped draining: it is
                 // going away.
                 let _ = samples.try_send(sample);
