@@ -55,6 +55,7 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
+mod aligned_file;
 mod error;
 pub mod path_pattern;
 mod recorder;

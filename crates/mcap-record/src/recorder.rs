@@ -1,8 +1,7 @@
 //! The recorder: configuration, the caller-side handle and the writer thread.
 
 use std::collections::BTreeMap;
-use std::fs::OpenOptions;
-use std::io::Write;
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -11,8 +10,8 @@ use std::time::{Duration, Instant, SystemTime};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
 use mcap::records::{MessageHeader, Metadata};
-use mcap::write::NoSeek;
 
+use crate::aligned_file::AlignedFile;
 use crate::error::RecordError;
 use crate::path_pattern;
 
@@ -70,7 +69,11 @@ pub struct Stats {
 }
 
 /// Opens the sink of a new file; a seam for write-error tests.
-type Opener = Box<dyn FnMut(&Path) -> std::io::Result<Box<dyn Write + Send>> + Send>;
+type Opener = Box<dyn FnMut(&Path) -> std::io::Result<AlignedFile> + Send>;
+
+/// Bytes of a Message record besides its data (opcode, length, channel,
+/// sequence, log and publish time): counts towards the chunk size.
+const MESSAGE_RECORD_OVERHEAD: u64 = 1 + 8 + 2 + 4 + 8 + 8;
 
 /// Configures a recording; [`Recorder::start`] starts it.
 pub struct Recorder {
@@ -108,9 +111,8 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
-fn create_new_file(path: &Path) -> std::io::Result<Box<dyn Write + Send>> {
-    let file = OpenOptions::new().write(true).create_new(true).open(path)?;
-    Ok(Box::new(file))
+fn create_new_file(path: &Path) -> std::io::Result<AlignedFile> {
+    AlignedFile::create_new(path)
 }
 
 impl Recorder {
@@ -388,27 +390,42 @@ impl Drop for Recording {
     }
 }
 
-/// Counts the bytes reaching the file.
+/// The file, counting the bytes that reach it (at each flush).
 struct CountingSink {
-    inner: Box<dyn Write + Send>,
+    inner: AlignedFile,
     in_file: Arc<AtomicU64>,
     shared: Arc<Shared>,
 }
 
 impl Write for CountingSink {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.inner.write(buf)?;
-        self.in_file.fetch_add(n as u64, Ordering::Relaxed);
-        self.shared.bytes.fetch_add(n as u64, Ordering::Relaxed);
-        Ok(n)
+        self.inner.write(buf)
     }
 
+    /// Writes the buffered bytes to the file; called by the mcap writer's
+    /// `flush` right after it closed a chunk (and by [`WriterState`] after
+    /// the summary), never with a chunk half built.
     fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
+        let before = self.inner.file_len();
+        let result = self.inner.flush();
+        let n = self.inner.file_len().saturating_sub(before);
+        self.in_file.fetch_add(n, Ordering::Relaxed);
+        self.shared.bytes.fetch_add(n, Ordering::Relaxed);
+        result
     }
 }
 
-type McapWriter = mcap::Writer<NoSeek<CountingSink>>;
+impl Seek for CountingSink {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(pos)
+    }
+
+    fn stream_position(&mut self) -> std::io::Result<u64> {
+        self.inner.stream_position()
+    }
+}
+
+type McapWriter = mcap::Writer<CountingSink>;
 
 struct OpenFile {
     path: PathBuf,
@@ -421,6 +438,8 @@ struct OpenFile {
     opened: Instant,
     /// When the open chunk got its first message.
     chunk_started: Option<Instant>,
+    /// Uncompressed message bytes in the open chunk.
+    chunk_bytes: u64,
 }
 
 struct WriterState {
@@ -457,6 +476,7 @@ impl WriterState {
             path: path.clone(),
             source: Arc::new(e),
         })?;
+        tracing::debug!(path = %path.display(), direct = sink.is_direct(), "recording file opened");
         self.last_name = Some(path.clone());
         self.shared.files_opened.fetch_add(1, Ordering::Relaxed);
         if let Ok(mut files) = self.shared.files.lock() {
@@ -468,18 +488,20 @@ impl WriterState {
             in_file: Arc::clone(&bytes),
             shared: Arc::clone(&self.shared),
         };
-        // disable_seeking: each chunk is built in memory and reaches the
-        // file whole, so a killed process leaves only complete chunks
-        // (and at most one torn record at the end).
+        // The writer seeks within the AlignedFile's buffer (the chunk
+        // header is rewritten in memory), and the buffer reaches the file
+        // only when we flush, right after a chunk closed: a killed process
+        // leaves only complete chunks (and at most one torn record at the
+        // end). Chunks are closed here, by size or age (chunk_size None:
+        // the crate would close them without flushing).
         let options = mcap::WriteOptions::new()
             .profile("ros2")
             .library(concat!("hydraview mcap-record ", env!("CARGO_PKG_VERSION")))
             .compression(self.config.compression.to_mcap())
-            .chunk_size(Some(self.config.chunk_size))
-            .disable_seeking(true)
+            .chunk_size(None)
             .compression_threads(0);
-        let writer = mcap::Writer::with_options(NoSeek::new(sink), options)
-            .map_err(|e| Self::write_error(&path, e))?;
+        let writer =
+            mcap::Writer::with_options(sink, options).map_err(|e| Self::write_error(&path, e))?;
         let mut file = OpenFile {
             path,
             writer,
@@ -488,6 +510,7 @@ impl WriterState {
             sequences: Vec::new(),
             opened: Instant::now(),
             chunk_started: None,
+            chunk_bytes: 0,
         };
         for def in &self.config.channels {
             Self::register(&mut file, def)?;
@@ -495,6 +518,9 @@ impl WriterState {
         for (name, entries) in &self.config.metadata {
             Self::write_metadata(&mut file, name, entries)?;
         }
+        // The header (and the schemas and channels) into the file now: a
+        // full disk shows at once, and a crash leaves a readable header.
+        Self::close_chunk(&mut file)?;
         self.file = Some(file);
         Ok(())
     }
@@ -518,12 +544,22 @@ impl WriterState {
         name: &str,
         entries: &BTreeMap<String, String>,
     ) -> Result<(), RecordError> {
-        file.chunk_started = None; // a metadata record closes the chunk
+        // A metadata record closes the chunk; both into the file now.
         file.writer
             .write_metadata(&Metadata {
                 name: name.to_owned(),
                 metadata: entries.clone(),
             })
+            .map_err(|e| Self::write_error(&file.path, e))?;
+        Self::close_chunk(file)
+    }
+
+    /// Closes the open chunk (if any) and writes what is buffered.
+    fn close_chunk(file: &mut OpenFile) -> Result<(), RecordError> {
+        file.chunk_started = None;
+        file.chunk_bytes = 0;
+        file.writer
+            .flush()
             .map_err(|e| Self::write_error(&file.path, e))
     }
 
@@ -533,6 +569,11 @@ impl WriterState {
             file.writer
                 .finish()
                 .map_err(|e| Self::write_error(&file.path, e))?;
+            // finish() leaves the summary and footer in the buffer.
+            file.writer
+                .into_inner()
+                .flush()
+                .map_err(|e| Self::write_error(&file.path, e.into()))?;
         }
         Ok(())
     }
@@ -567,7 +608,11 @@ impl WriterState {
                     .write_to_known_channel(&header, &data)
                     .map_err(|e| Self::write_error(&file.path, e))?;
                 file.chunk_started.get_or_insert_with(Instant::now);
+                file.chunk_bytes += data.len() as u64 + MESSAGE_RECORD_OVERHEAD;
                 self.shared.written.fetch_add(1, Ordering::Relaxed);
+                if file.chunk_bytes >= self.config.chunk_size {
+                    Self::close_chunk(file)?;
+                }
             }
             Command::AddChannel(def) => {
                 if let Some(file) = self.file.as_mut() {
@@ -592,10 +637,7 @@ impl WriterState {
         };
         if let (Some(started), Some(interval)) = (file.chunk_started, self.config.flush_interval) {
             if started.elapsed() >= interval {
-                file.writer
-                    .flush()
-                    .map_err(|e| Self::write_error(&file.path, e))?;
-                file.chunk_started = None;
+                Self::close_chunk(file)?;
             }
         }
         let too_big = self
@@ -697,8 +739,8 @@ mod tests {
             if opened == 1 {
                 create_new_file(path)
             } else {
-                let full = OpenOptions::new().write(true).open("/dev/full")?;
-                Ok(Box::new(full) as Box<dyn Write + Send>)
+                let full = std::fs::OpenOptions::new().write(true).open("/dev/full")?;
+                Ok(AlignedFile::buffered(full, path))
             }
         });
         let mut rec = Recorder::new(dir.join("full.mcap").to_string_lossy())
