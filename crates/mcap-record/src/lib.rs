@@ -27,14 +27,25 @@
 //!
 //! ## Crash safety
 //!
-//! The MCAP writer runs with seeking disabled, so each chunk is built in
-//! memory and written in one go when it closes (at `chunk_size`, or after
-//! `flush_interval`, 1 s by default); a SIGKILL leaves complete chunks plus
-//! at most one torn record, and readers that scan (Python's
-//! `NonSeekingReader`, rust `mcap::MessageStream`) read every complete
-//! chunk (tests/crash_truncation.rs kills a recording process to check).
-//! [`Recording::finish`] (or dropping the [`Recording`]) writes the summary
-//! and footer.
+//! Each chunk is built in memory and written in one go when it closes (at
+//! `chunk_size`, or after `flush_interval`, 1 s by default); a SIGKILL
+//! leaves complete chunks plus at most one torn record, and readers that
+//! scan (Python's `NonSeekingReader`, rust `mcap::MessageStream`) read
+//! every complete chunk (tests/crash_truncation.rs kills a recording
+//! process to check). [`Recording::finish`] (or dropping the
+//! [`Recording`]) writes the summary and footer.
+//!
+//! ## The write path
+//!
+//! The MCAP writer runs in its seeking mode over an in-memory, 4096-byte
+//! aligned buffer (the chunk header is rewritten there when the chunk
+//! closes), which reaches the file only after a chunk closed, with
+//! `O_DIRECT` where the filesystem takes it (page cache otherwise, said
+//! once in the log): each message is copied once, into that buffer, and
+//! the kernel's copy into the page cache — 57 % of the writer thread's
+//! CPU before (BENCHMARKS.md, sessions 9 and 10) — is gone. The file is
+//! `set_len` to its true length after every write, so it never ends in
+//! block padding. See `aligned_file.rs` for the alignment rules.
 //!
 //! ```no_run
 //! use std::collections::BTreeMap;
