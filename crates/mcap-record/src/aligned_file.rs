@@ -150,9 +150,10 @@ impl AlignedFile {
     fn reserve(&mut self, bytes: usize) {
         let blocks = bytes.div_ceil(BLOCK);
         if blocks > self.blocks.len() {
-            // Doubling: a chunk's buffer grows a few times, then stays.
-            let target = blocks.max(self.blocks.len() * 2);
-            self.blocks.resize(target, Block([0; BLOCK]));
+            // Only what is needed is zeroed (and so resident); the Vec's
+            // capacity grows by doubling, so a chunk's buffer is
+            // reallocated a few times, then stays.
+            self.blocks.resize(blocks, Block([0; BLOCK]));
         }
     }
 
