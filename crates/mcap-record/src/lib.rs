@@ -47,6 +47,23 @@
 //! `set_len` to its true length after every write, so it never ends in
 //! block padding. See `aligned_file.rs` for the alignment rules.
 //!
+//! Measured (BENCHMARKS.md, "Recorder write path", 320x240 bench, old and
+//! new interleaved): the writer thread takes 0.37–0.53 of its old CPU
+//! time, the recorder's threads 0.8–1.3 % of a core instead of 1.7–2.6 %.
+//! What was looked at and kept or left:
+//!
+//! - the mcap crate's own copy into its chunk buffer (`disable_seeking`
+//!   mode) is gone with the seeking mode: the one copy left is into the
+//!   aligned buffer, a third of the writer thread now;
+//! - the chunk CRCs stay: two passes per uncompressed chunk (the chunk's
+//!   and the crate's CRC of the written bytes, folded into the
+//!   data-section CRC) are about 0.2 % of a core, and they are what lets a
+//!   reader reject a chunk damaged by a power loss; off, the data-section
+//!   CRC would have to go too;
+//! - `hv-record` (the raw inputs' CDR encoding, ~0.2 % of a core) is
+//!   unchanged: the writer takes a message as one slice, so the JPEG is
+//!   copied behind its CDR header once, there.
+//!
 //! ```no_run
 //! use std::collections::BTreeMap;
 //! use mcap_record::Recorder;
