@@ -661,8 +661,8 @@ impl WriterState {
         if let Ok(mut slot) = self.shared.error.lock() {
             *slot = Some(error);
         }
-        // Dropping the writer tries to finish the file; its errors are
-        // not interesting after the first one.
+        // Dropping the writer finishes the file into the buffer only (no
+        // flush after a failure): the file keeps its complete chunks.
         self.file = None;
     }
 
