@@ -725,6 +725,74 @@ mod tests {
         }
     }
 
+    /// The whole recorder over O_DIRECT files and over page-cache files:
+    /// with chunks closed by size only (no clock), the same messages give
+    /// byte-identical files, rotations included, each at its exact length
+    /// and complete (summary and footer).
+    #[test]
+    fn direct_and_page_cache_recordings_are_byte_identical_across_rotations() {
+        let dir = std::env::temp_dir().join(format!("mcap-record-same-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("dir");
+        let record = |tag: &str, direct: bool| -> Vec<PathBuf> {
+            let opener: Opener = Box::new(move |path: &Path| {
+                let file = if direct {
+                    AlignedFile::create_new(path)?
+                } else {
+                    let plain = std::fs::OpenOptions::new()
+                        .write(true)
+                        .create_new(true)
+                        .open(path)?;
+                    AlignedFile::buffered(plain, path)
+                };
+                if direct {
+                    println!("{}: direct {}", path.display(), file.is_direct());
+                }
+                Ok(file)
+            });
+            let mut rec = Recorder::new(dir.join(format!("{tag}.mcap")).to_string_lossy())
+                .rotate_size(300_000)
+                .chunk_size(50_000)
+                .flush_interval(None)
+                .queue_capacity(1000)
+                .with_opener(opener);
+            let ch = rec.add_channel("/t", "std_msgs/msg/String", "string data\n");
+            rec.add_metadata("m", BTreeMap::from([("k".into(), "v".into())]));
+            let recording = rec.start().expect("start");
+            for i in 0..400u64 {
+                let len = (i as usize * 7919) % 9000 + 1;
+                let data: Vec<u8> = (0..len).map(|k| (k as u64 ^ i) as u8).collect();
+                assert!(recording.try_log(ch, i, i, data));
+            }
+            let stats = recording.finish().expect("finish");
+            assert_eq!(stats.messages_written, 400);
+            let on_disk: u64 = stats
+                .files
+                .iter()
+                .map(|f| std::fs::metadata(f).expect("file").len())
+                .sum();
+            assert_eq!(stats.bytes_written, on_disk);
+            stats.files
+        };
+        let direct = record("direct", true);
+        let plain = record("plain", false);
+        assert!(direct.len() > 2, "{} files: no rotation", direct.len());
+        assert_eq!(direct.len(), plain.len());
+        let mut messages = 0;
+        let mut unaligned = 0;
+        for (d, p) in direct.iter().zip(&plain) {
+            let a = std::fs::read(d).expect("read");
+            let b = std::fs::read(p).expect("read");
+            assert!(a == b, "{} differs from {}", d.display(), p.display());
+            unaligned += usize::from(a.len() % crate::aligned_file::BLOCK != 0);
+            assert!(mcap::Summary::read(&a).expect("summary").is_some());
+            messages += mcap::MessageStream::new(&a).expect("stream").count();
+        }
+        assert_eq!(messages, 400);
+        assert!(unaligned > 0, "every file a whole number of blocks");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     /// A full disk at rotation: the second file's sink is /dev/full, whose
     /// writes fail with ENOSPC. The recording stops with a typed error;
     /// try_log keeps returning (false) and counts drops.
