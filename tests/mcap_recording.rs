@@ -177,13 +177,6 @@ fn a_killed_daemon_leaves_its_complete_chunks_readable() {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    // The first chunk past 2 MB can be all camera frames when the first
-    // fused frame comes late (a debug build on a loaded machine: seen
-    // once with two builds beside it); a chunk closes at least once a
-    // second, so 1.5 s more puts the first clouds in a closed chunk.
-    if size > 2_000_000 {
-        std::thread::sleep(Duration::from_millis(1500));
-    }
     child.kill().unwrap(); // SIGKILL
     let _ = child.wait();
     assert!(
