@@ -27,14 +27,42 @@
 //!
 //! ## Crash safety
 //!
-//! The MCAP writer runs with seeking disabled, so each chunk is built in
-//! memory and written in one go when it closes (at `chunk_size`, or after
-//! `flush_interval`, 1 s by default); a SIGKILL leaves complete chunks plus
-//! at most one torn record, and readers that scan (Python's
-//! `NonSeekingReader`, rust `mcap::MessageStream`) read every complete
-//! chunk (tests/crash_truncation.rs kills a recording process to check).
-//! [`Recording::finish`] (or dropping the [`Recording`]) writes the summary
-//! and footer.
+//! Each chunk is built in memory and written in one go when it closes (at
+//! `chunk_size`, or after `flush_interval`, 1 s by default); a SIGKILL
+//! leaves complete chunks plus at most one torn record, and readers that
+//! scan (Python's `NonSeekingReader`, rust `mcap::MessageStream`) read
+//! every complete chunk (tests/crash_truncation.rs kills a recording
+//! process to check). [`Recording::finish`] (or dropping the
+//! [`Recording`]) writes the summary and footer.
+//!
+//! ## The write path
+//!
+//! The MCAP writer runs in its seeking mode over an in-memory, 4096-byte
+//! aligned buffer (the chunk header is rewritten there when the chunk
+//! closes), which reaches the file only after a chunk closed, with
+//! `O_DIRECT` where the filesystem takes it (page cache otherwise, said
+//! once in the log): each message is copied once, into that buffer, and
+//! the kernel's copy into the page cache — 57 % of the writer thread's
+//! CPU before (BENCHMARKS.md, sessions 9 and 10) — is gone. The file is
+//! `set_len` to its true length after every write, so it never ends in
+//! block padding. See `aligned_file.rs` for the alignment rules.
+//!
+//! Measured (BENCHMARKS.md, "Recorder write path", 320x240 bench, old and
+//! new interleaved): the writer thread takes 0.37–0.53 of its old CPU
+//! time, the recorder's threads 0.8–1.3 % of a core instead of 1.7–2.6 %.
+//! What was looked at and kept or left:
+//!
+//! - the mcap crate's own copy into its chunk buffer (`disable_seeking`
+//!   mode) is gone with the seeking mode: the one copy left is into the
+//!   aligned buffer, a third of the writer thread now;
+//! - the chunk CRCs stay: two passes per uncompressed chunk (the chunk's
+//!   and the crate's CRC of the written bytes, folded into the
+//!   data-section CRC) are about 0.2 % of a core, and they are what lets a
+//!   reader reject a chunk damaged by a power loss; off, the data-section
+//!   CRC would have to go too;
+//! - `hv-record` (the raw inputs' CDR encoding, ~0.2 % of a core) is
+//!   unchanged: the writer takes a message as one slice, so the JPEG is
+//!   copied behind its CDR header once, there.
 //!
 //! ```no_run
 //! use std::collections::BTreeMap;
@@ -55,6 +83,7 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
+mod aligned_file;
 mod error;
 pub mod path_pattern;
 mod recorder;
