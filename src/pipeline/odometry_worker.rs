@@ -78,29 +78,10 @@ impl OdometryWorker {
     }
 }
 
-/// The nice value of the `hv-odometry` thread: the lowest priority.
-///
-/// A registration (2–5 ms a scan) starts when a scan completes, which is
-/// exactly when that scan's fusion and publishing want the CPU; on a
-/// two-core computer at normal priority it delays them (scan end →
-/// subscriber p99 ×1.5 with the estimate on, BENCHMARKS.md). At nice 19 it
-/// still gets every idle cycle, and the pipeline is idle most of the time;
-/// only a saturated machine makes it fall behind, and then its scans are
-/// replaced in the one-slot channel and counted (`estimate_dropped`, on
-/// the STATUS line) rather than the views waiting.
-pub const ODOMETRY_NICE: i32 = 19;
-
-/// Lowers this thread's priority to [`ODOMETRY_NICE`] (Linux: `setpriority`
-/// on a thread id sets that thread alone). A refusal is logged, not fatal.
-fn lower_own_priority() {
-    let tid = rustix::thread::gettid();
-    if let Err(e) = rustix::process::setpriority_process(Some(tid), ODOMETRY_NICE) {
-        tracing::warn!("hv-odometry: could not lower its priority to nice {ODOMETRY_NICE}: {e}");
-    }
-}
-
 fn run(scans: &Receiver<Vec<Point>>, samples: &Sender<MotionSample>, slot: &MotionSlot) {
-    lower_own_priority();
+    // A registration (2–5 ms a scan) starts when a scan completes, exactly
+    // when that scan's fusion and publishing want the CPU.
+    super::sources::run_in_background("hv-odometry");
     let mut odometry = Odometry::builder().build();
     // A scan that cannot be registered is said once, then a minute later
     // with the count, never once a scan.
@@ -172,6 +153,7 @@ fn report_degeneracy(
 mod tests {
     use super::*;
     use crate::pipeline::motion_status::MotionInputKind;
+    use crate::pipeline::sources::BACKGROUND_NICE;
     use std::time::Duration;
 
     /// The nice value (field 19) of a `/proc/*/stat` line.
@@ -205,11 +187,11 @@ mod tests {
         let (worker, _samples) = OdometryWorker::spawn(slot, &mut threads).unwrap();
         let deadline = std::time::Instant::now() + Duration::from_secs(5);
         let mut nice = nice_of("hv-odometry");
-        while nice != Some(ODOMETRY_NICE) && std::time::Instant::now() < deadline {
+        while nice != Some(BACKGROUND_NICE) && std::time::Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(10));
             nice = nice_of("hv-odometry");
         }
-        assert_eq!(nice, Some(ODOMETRY_NICE));
+        assert_eq!(nice, Some(BACKGROUND_NICE));
         // Only that thread: the one that started it keeps its own.
         assert_eq!(own_nice(), before);
         drop(worker);

@@ -191,6 +191,7 @@ pub(super) fn run(
     mut raw: Option<RawInputs>,
     items: Receiver<RecordItem>,
 ) {
+    super::sources::run_in_background("hv-record");
     // Everything queued at a wake-up, then a nap, as the MCAP writer does:
     // a wake-up per frame (180 a second) spent more in the channel's
     // spin-then-yield wait than in writing.

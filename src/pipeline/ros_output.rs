@@ -567,7 +567,9 @@ fn start_mcap(
 ) -> Option<McapSink> {
     // JPEG does not compress (zstd: 96 % for +3.7 ms a frame, measured in
     // mcap-record): chunks are stored as they are.
-    let mut rec = Recorder::new(config.path.clone()).compression(Compression::None);
+    let mut rec = Recorder::new(config.path.clone())
+        .compression(Compression::None)
+        .writer_nice(super::sources::BACKGROUND_NICE);
     if let Some(b) = config.rotate_bytes {
         rec = rec.rotate_size(b);
     }

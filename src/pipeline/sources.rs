@@ -231,6 +231,28 @@ pub(super) fn spawn_pcap_sender(
 }
 
 /// Spawns a named thread, mapping the error.
+/// The nice value of the daemon's background threads (the LiDAR odometry
+/// estimate, the recorder's `hv-record` and `mcap-record`): the lowest
+/// priority. Their work comes in bursts when a scan completes, exactly
+/// when that scan's fusion and publishing want the CPU, and on a two-core
+/// computer at normal priority they delay them (BENCHMARKS.md, session
+/// 10: scan end → subscriber p99 +1.2 ms with recording at 640×480, within
+/// the noise at nice 19; the estimate's p50 −1 ms). At nice 19 they still
+/// get every idle cycle, and the pipeline is idle most of the time; on a
+/// saturated machine they fall behind, and their one-slot channel or
+/// bounded queue drops and counts (STATUS line) rather than the views
+/// waiting.
+pub const BACKGROUND_NICE: i32 = 19;
+
+/// Lowers the calling thread (only it: Linux `setpriority` on a thread id)
+/// to [`BACKGROUND_NICE`]. A refusal is logged, not fatal.
+pub(super) fn run_in_background(thread: &str) {
+    let tid = rustix::thread::gettid();
+    if let Err(e) = rustix::process::setpriority_process(Some(tid), BACKGROUND_NICE) {
+        tracing::warn!("{thread}: could not lower its priority to nice {BACKGROUND_NICE}: {e}");
+    }
+}
+
 pub(super) fn spawn<F: FnOnce() + Send + 'static>(
     name: &'static str,
     f: F,

@@ -85,6 +85,7 @@ pub struct Recorder {
     compression: Compression,
     flush_interval: Option<Duration>,
     wake_interval: Duration,
+    writer_nice: Option<i32>,
     channels: Vec<ChannelDef>,
     metadata: Vec<(String, BTreeMap<String, String>)>,
     opener: Opener,
@@ -105,6 +106,7 @@ impl std::fmt::Debug for Recorder {
             .field("compression", &self.compression)
             .field("flush_interval", &self.flush_interval)
             .field("wake_interval", &self.wake_interval)
+            .field("writer_nice", &self.writer_nice)
             .field("channels", &self.channels.len())
             .field("metadata", &self.metadata.len())
             .finish()
@@ -131,10 +133,22 @@ impl Recorder {
             compression: Compression::default(),
             flush_interval: Some(Duration::from_secs(1)),
             wake_interval: DEFAULT_WAKE_INTERVAL,
+            writer_nice: None,
             channels: Vec::new(),
             metadata: Vec::new(),
             opener: Box::new(create_new_file),
         }
+    }
+
+    /// The writer thread sets its own nice value to `nice` when it starts
+    /// (Linux `setpriority` on its thread id: that thread alone; raising it
+    /// needs no privilege). A recording that must never delay the process
+    /// it records gives 19: the thread then runs on the cycles nothing else
+    /// wants, and its queue absorbs the wait (full, it drops and counts).
+    /// Default: unchanged. A refusal is logged, not an error.
+    pub fn writer_nice(mut self, nice: i32) -> Self {
+        self.writer_nice = Some(nice);
+        self
     }
 
     /// The writer thread wakes at most once per `interval` and then writes
@@ -222,9 +236,18 @@ impl Recorder {
             last_name: None,
         };
         writer.open_file()?;
+        let nice = writer.config.writer_nice;
         let thread = std::thread::Builder::new()
             .name("mcap-record".into())
-            .spawn(move || writer.run(rx))
+            .spawn(move || {
+                if let Some(nice) = nice {
+                    let tid = rustix::thread::gettid();
+                    if let Err(e) = rustix::process::setpriority_process(Some(tid), nice) {
+                        tracing::warn!("mcap-record: could not set its nice value to {nice}: {e}");
+                    }
+                }
+                writer.run(rx)
+            })
             .map_err(|e| RecordError::Spawn(Arc::new(e)))?;
         Ok(Recording {
             tx: Some(tx),

@@ -255,3 +255,48 @@ fn a_full_queue_drops_and_counts_without_blocking() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The nice value (field 19) of this process's threads named `name`.
+fn nice_of(name: &str) -> Vec<i32> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc/self/task")
+        .expect("task dir")
+        .flatten()
+    {
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+            continue;
+        };
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        if &stat[open + 1..close] == name {
+            // After the name: state is field 3, nice field 19.
+            if let Some(n) = stat[close + 1..].split_whitespace().nth(16) {
+                out.push(n.parse().expect("nice"));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_writer_thread_takes_the_nice_value_it_is_given() {
+    let dir = scratch_dir("writer-nice");
+    let mut rec = Recorder::new(dir.join("nice.mcap").to_string_lossy()).writer_nice(19);
+    let (points, _) = two_channels(&mut rec);
+    let recording = rec.start().expect("start");
+    assert!(recording.try_log(points, 1_000, 1_000, cloud(0, 10)));
+    // The thread sets it first thing; give it a moment to start.
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    let mut nice = nice_of("mcap-record");
+    while !nice.contains(&19) && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+        nice = nice_of("mcap-record");
+    }
+    assert!(
+        nice.contains(&19),
+        "mcap-record threads' nice values: {nice:?}"
+    );
+    let stats = recording.finish().expect("finish");
+    assert_eq!(stats.messages_written, 1);
+}
