@@ -120,20 +120,31 @@ fn a_standing_rig_gives_the_same_fused_layers_with_compensation_on_and_off() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-#[test]
-fn a_slow_drive_lands_more_points_on_their_surface_with_the_true_motion_and_the_estimate() {
-    let dir = scratch("drive");
-    let scene = street(10.0, 0.2);
-    simulate(&scene, 0.25, &dir, 1.0, 5);
-    // Quarter-size images: judged 1 px from edges (2 px would leave out
-    // most of what a small error moves across).
+/// A 1 s street drive at `speed_mps` and `yaw_rate_radps`, quarter-size
+/// images, simulated into `dir` and evaluated (every other point, judged
+/// 1 px from edges: 2 px would leave out most of what a small error moves
+/// across at this size).
+fn quick_drive_report(
+    dir: &Path,
+    speed_mps: f64,
+    yaw_rate_radps: f64,
+    seed: u64,
+) -> hydraview::pipeline::eval::EvalReport {
+    simulate(&street(speed_mps, yaw_rate_radps), 0.25, dir, 1.0, seed);
     let options = EvalOptions {
         point_stride: 2,
         edge_px: 1,
         ..EvalOptions::default()
     };
-    let report = evaluate(&dir, &options).expect("eval");
+    let report = evaluate(dir, &options).expect("eval");
     println!("{report}");
+    report
+}
+
+#[test]
+fn a_slow_drive_lands_more_points_on_their_surface_with_the_true_motion_and_the_estimate() {
+    let dir = scratch("drive");
+    let report = quick_drive_report(&dir, 10.0, 0.2, 5);
     let off = report.overall(EvalMode::Off).expect("off measured");
     let truth = report
         .overall(EvalMode::TrueMotion)
@@ -200,15 +211,7 @@ fn at_20_mps_turning_the_estimate_corrects_the_view_nearly_as_well_as_the_true_m
     // (0.6-11 m/s of 20) and its median error stayed near the
     // uncompensated one; the on-surface share did not show it.
     let dir = scratch("fast");
-    let scene = street(20.0, 0.3);
-    simulate(&scene, 0.25, &dir, 1.0, 1);
-    let options = EvalOptions {
-        point_stride: 2,
-        edge_px: 1,
-        ..EvalOptions::default()
-    };
-    let report = evaluate(&dir, &options).expect("eval");
-    println!("{report}");
+    let report = quick_drive_report(&dir, 20.0, 0.3, 1);
     let median = |mode| {
         let m = report.overall(mode).expect("measured");
         assert!(m.judged > 3_000, "{mode:?}: {} judged", m.judged);
