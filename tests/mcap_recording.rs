@@ -76,7 +76,14 @@ fn a_fast_replay_records_every_topic_for_mcap_and_rosbags() {
     config.ros.mcap = Some(McapConfig::new(path.to_string_lossy().into_owned()));
     let wall_start = wall_ns();
     let summary = pipeline::run_blocking(config, Arc::new(AtomicBool::new(false)), None).unwrap();
-    let wall_end = wall_ns();
+    // A fast replay stamps on the recording's clock mapped onto the wall
+    // clock at its start, so its stamps run to start + the recording's
+    // span, which a release build reaches before the wall clock does.
+    let pcap = fixture().join("lidar.pcap");
+    let datagrams = velodyne::pcap::read_udp_file(&pcap).expect("fixture capture");
+    let span = velodyne::replay::CaptureSpan::of(datagrams.iter().map(|d| d.ts_ns))
+        .expect("a timed capture");
+    let wall_end = wall_ns().max(wall_start + u128::from(span.last_ns - span.first_ns));
     let c = &summary.counters;
     let camera_frames: u64 = summary.camera_frames.iter().sum();
     assert!(c.published > 10, "only {} fused frames", c.published);
