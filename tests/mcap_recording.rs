@@ -79,11 +79,10 @@ fn a_fast_replay_records_every_topic_for_mcap_and_rosbags() {
     // A fast replay stamps on the recording's clock mapped onto the wall
     // clock at its start, so its stamps run to start + the recording's
     // span, which a release build reaches before the wall clock does.
-    let pcap = fixture().join("lidar.pcap");
-    let datagrams = velodyne::pcap::read_udp_file(&pcap).expect("fixture capture");
-    let span = velodyne::replay::CaptureSpan::of(datagrams.iter().map(|d| d.ts_ns))
+    let span = velodyne::replay::CaptureSpan::of_file(fixture().join("lidar.pcap"))
+        .expect("fixture capture")
         .expect("a timed capture");
-    let wall_end = wall_ns().max(wall_start + u128::from(span.last_ns - span.first_ns));
+    let wall_end = wall_ns().max(wall_start + u128::from(span.duration_ns()));
     let c = &summary.counters;
     let camera_frames: u64 = summary.camera_frames.iter().sum();
     assert!(c.published > 10, "only {} fused frames", c.published);

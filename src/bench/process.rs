@@ -67,6 +67,13 @@ pub fn stat_cpu_ns(stat: &str) -> Option<u64> {
     Some((utime + stime) * USER_HZ_NS)
 }
 
+/// The nice value (field 19) of a `/proc/*/stat` line.
+pub fn stat_nice(stat: &str) -> Option<i32> {
+    let rest = &stat[stat.rfind(')')? + 1..];
+    // After the name: state is field 3, nice 19.
+    rest.split_whitespace().nth(16)?.parse().ok()
+}
+
 /// The command name of a `/proc/*/stat` line.
 pub fn stat_name(stat: &str) -> Option<&str> {
     let open = stat.find('(')?;
@@ -211,6 +218,9 @@ mod tests {
         assert_eq!(stat_name(line), Some("hv bench) x"));
         assert_eq!(stat_cpu_ns(line), Some(300 * USER_HZ_NS));
         assert_eq!(stat_cpu_ns("garbage"), None);
+        assert_eq!(stat_nice(line), Some(0));
+        let niced = "7 (hv-odometry) S 1 2 3 4 5 6 7 8 9 10 250 50 0 0 39 19 1";
+        assert_eq!(stat_nice(niced), Some(19));
     }
 
     #[test]

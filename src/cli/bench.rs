@@ -316,11 +316,10 @@ fn label(args: &Args, rig: &Rig) -> String {
 }
 
 fn recording_seconds(pcap: &Path) -> anyhow::Result<f64> {
-    let d = velodyne::pcap::read_udp_file(pcap)
-        .with_context(|| format!("reading {}", pcap.display()))?;
-    let span = velodyne::replay::CaptureSpan::of(d.iter().map(|d| d.ts_ns))
+    let span = velodyne::replay::CaptureSpan::of_file(pcap)
+        .with_context(|| format!("reading {}", pcap.display()))?
         .with_context(|| format!("{}: no timed packets", pcap.display()))?;
-    Ok(((span.last_ns - span.first_ns) as f64 / 1e9).max(0.1))
+    Ok((span.duration_ns() as f64 / 1e9).max(0.1))
 }
 
 fn spawn_viewer(prefix: &str) -> anyhow::Result<Child> {

@@ -199,8 +199,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     let subscriber = run_report::subscriber_latency(&view_lines);
     let report = run_report::latency_text(&summary, &subscriber);
-    std::fs::write(out.join("latency.txt"), &report)
-        .with_context(|| format!("writing {}", out.join("latency.txt").display()))?;
+    write("latency.txt", report.as_bytes())?;
     write(
         "latency.csv",
         run_report::latency_csv(&summary, &subscriber).as_bytes(),
@@ -240,12 +239,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Scans the capture spans: its duration over a revolution.
 fn expected_scans(pcap: &Path, rpm: f64) -> anyhow::Result<usize> {
-    let d = velodyne::pcap::read_udp_file(pcap)
-        .with_context(|| format!("reading {}", pcap.display()))?;
-    let span = velodyne::replay::CaptureSpan::of(d.iter().map(|d| d.ts_ns))
+    let span = velodyne::replay::CaptureSpan::of_file(pcap)
+        .with_context(|| format!("reading {}", pcap.display()))?
         .with_context(|| format!("{}: no timed packets", pcap.display()))?;
     let rev = 60e9 / rpm.max(1.0);
-    Ok((((span.last_ns - span.first_ns) as f64 / rev).floor() as usize).max(1))
+    Ok(((span.duration_ns() as f64 / rev).floor() as usize).max(1))
 }
 
 fn progress(done: usize, total: usize, frames: &[PublishedFrame], started: Instant) {

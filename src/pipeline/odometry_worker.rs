@@ -152,30 +152,24 @@ fn report_degeneracy(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bench::process::{stat_name, stat_nice};
     use crate::pipeline::motion_status::MotionInputKind;
     use crate::pipeline::sources::BACKGROUND_NICE;
     use std::time::Duration;
-
-    /// The nice value (field 19) of a `/proc/*/stat` line.
-    fn nice(stat: &str) -> Option<i32> {
-        // After the name: state is field 3, nice field 19.
-        let close = stat.rfind(')')?;
-        stat[close + 1..].split_whitespace().nth(16)?.parse().ok()
-    }
 
     /// The nice value of this process's thread named `name`.
     fn nice_of(name: &str) -> Option<i32> {
         for entry in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
             let stat = std::fs::read_to_string(entry.path().join("stat")).ok()?;
-            if stat.get(stat.find('(')? + 1..stat.rfind(')')?) == Some(name) {
-                return nice(&stat);
+            if stat_name(&stat) == Some(name) {
+                return stat_nice(&stat);
             }
         }
         None
     }
 
     fn own_nice() -> Option<i32> {
-        nice(&std::fs::read_to_string("/proc/thread-self/stat").ok()?)
+        stat_nice(&std::fs::read_to_string("/proc/thread-self/stat").ok()?)
     }
 
     #[test]

@@ -70,6 +70,19 @@ impl CaptureSpan {
             .fold(None, |span, t| Some(CaptureSpan::extended(span, t)))
     }
 
+    /// The span of a capture file's datagrams (`None`: none has a time).
+    pub fn of_file(
+        path: impl AsRef<std::path::Path>,
+    ) -> Result<Option<CaptureSpan>, crate::pcap::PcapError> {
+        let datagrams = crate::pcap::read_udp_file(path)?;
+        Ok(CaptureSpan::of(datagrams.iter().map(|d| d.ts_ns)))
+    }
+
+    /// Last minus first capture time, ns.
+    pub fn duration_ns(&self) -> u64 {
+        self.last_ns - self.first_ns
+    }
+
     /// `span` grown by one capture time `t` (a span of `t` alone when
     /// `None`), for captures read one datagram at a time.
     pub fn extended(span: Option<CaptureSpan>, t: u64) -> CaptureSpan {
@@ -402,6 +415,30 @@ mod tests {
     use super::*;
 
     const MS: u64 = 1_000_000;
+
+    #[test]
+    fn the_span_of_a_capture_file() {
+        let path = std::env::temp_dir().join(format!("hv-span-{}.pcap", std::process::id()));
+        let file = std::fs::File::create(&path).unwrap();
+        let mut w = crate::pcap::PcapWriter::new(std::io::BufWriter::new(file)).unwrap();
+        let (a, b) = (
+            "10.0.0.1:2368".parse().unwrap(),
+            "10.0.0.2:2368".parse().unwrap(),
+        );
+        for t in [5 * MS, 2 * MS, 9 * MS] {
+            w.write_udp(t, a, b, b"x").unwrap();
+        }
+        w.flush().unwrap();
+        drop(w);
+        let got = CaptureSpan::of_file(&path).unwrap().unwrap();
+        assert_eq!((got.first_ns, got.last_ns, got.timed), (2 * MS, 9 * MS, 3));
+        assert_eq!(got.duration_ns(), 7 * MS);
+        let _ = std::fs::remove_file(&path);
+        assert!(
+            CaptureSpan::of_file(&path).is_err(),
+            "a missing file is an error"
+        );
+    }
 
     fn span(times: &[u64]) -> Option<CaptureSpan> {
         CaptureSpan::of(times.iter().map(|&t| Some(t)))
